@@ -1,0 +1,128 @@
+"""The paper's nonlinear cascade controller (Eqs. 55-64).
+
+Outer loop (mechanical): gamma_m = q_ddot* - K_D^m (q_dot - q_dot*) - K_P^m (q - q*) (Eq. 62),
+Omega = E^-1(q) [M(q) gamma_m + D(q, q_dot)] (Eq. 61, D of Eqs. 59-60), and the rotor-speed
+reference omega* = sgn(Omega) sqrt|Omega| (Eq. 64).
+Inner loop (electrical): gamma_e = -K_P^e (omega - omega*) (Eq. 56),
+u = N^-1 [gamma_e - Gamma(omega)] (Eq. 55), with no omega_dot* feed-forward (erratum 6).
+
+All model terms are the plant's own kernels evaluated with the controller's (nominal)
+parameter vector; D is C q_dot + G + F + the cable torque, i.e. Eq. 45 without the
+reaction torques (Eq. 58).
+
+Direction-dependent E (erratum 5): for cos(psi) > 0 the four matrices E(+-, +-) have
+determinants of one sign (cos psi (C_Tm l_m C_Tt l_t - C_Rt C_Rm) > 0), so
+Omega -> E(sgn Omega) Omega is a continuous, coherently oriented piecewise-linear map and
+Eq. 61 has exactly one solution whose signs select the coefficients it was computed with.
+``solve_rotor_thrusts`` tries the four sign patterns and returns that one. If rounding
+leaves none consistent (a component within rounding of zero), the pattern of the
+measured rotor directions is used. |cos psi| < ``COS_PSI_MIN`` (psi near +-pi/2, far
+outside the pitch stops) makes E singular: the kernel reports ``STATUS_SINGULAR_E``
+and the simulator stops with an error naming the time and psi.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from twinrotor.model import layout as P
+from twinrotor.model.electrical import gamma_terms
+from twinrotor.model.mechanical import (
+    cable_and_reaction_torque,
+    coriolis_matrix,
+    friction_torque,
+    gravity_torque,
+    input_matrix,
+    mass_matrix,
+)
+
+STATUS_OK = 0
+STATUS_SINGULAR_E = 1
+COS_PSI_MIN = 1e-6
+
+# gains vector layout shared by the cascade variants
+KP_E_M, KP_E_T, KD_M_PSI, KD_M_PHI, KP_M_PSI, KP_M_PHI = range(6)
+
+
+@njit(cache=True)
+def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra: float):
+    """M(q) gamma_m + D(q, q_dot) (right side of Eq. 61) and gamma_m (Eq. 62).
+
+    ``gamma_*_extra`` is added to gamma_m (zero for the paper's controller).
+    Returns (w_psi, w_phi, gamma_psi, gamma_phi).
+    """
+    psi, phi, dpsi, dphi = x[0], x[1], x[2], x[3]
+    g_psi = (
+        ref[4] - gains[KD_M_PSI] * (dpsi - ref[2]) - gains[KP_M_PSI] * (psi - ref[0])
+        + gamma_psi_extra
+    )
+    g_phi = (
+        ref[5] - gains[KD_M_PHI] * (dphi - ref[3]) - gains[KP_M_PHI] * (phi - ref[1])
+        + gamma_phi_extra
+    )
+    m11, m12, m22 = mass_matrix(psi, p)
+    c11, c12, c21, c22 = coriolis_matrix(psi, dpsi, dphi, p)
+    f_psi, f_phi = friction_torque(dpsi, dphi, p)
+    _, cable = cable_and_reaction_torque(psi, phi, 0.0, 0.0, p)
+    d_psi = c11 * dpsi + c12 * dphi + gravity_torque(psi, p) + f_psi  # Eq. 59
+    d_phi = c21 * dpsi + c22 * dphi + f_phi + cable  # Eq. 60
+    return m11 * g_psi + m12 * g_phi + d_psi, m12 * g_psi + m22 * g_phi + d_phi, g_psi, g_phi
+
+
+@njit(cache=True)
+def solve_rotor_thrusts(psi: float, w_psi: float, w_phi: float, w_m: float, w_t: float, p):
+    """Omega = E^-1 w with direction-consistent coefficients (Eq. 61, erratum 5).
+
+    Returns (Omega_m, Omega_t, status); w_m, w_t are the measured speeds used only for
+    the fallback pattern.
+    """
+    if abs(math.cos(psi)) < COS_PSI_MIN:
+        return 0.0, 0.0, STATUS_SINGULAR_E
+    for pattern in range(4):
+        main_pos = pattern < 2
+        tail_pos = pattern % 2 == 0
+        e11, e12, e21, e22 = input_matrix(psi, main_pos, tail_pos, p)
+        det = e11 * e22 - e12 * e21
+        om_m = (e22 * w_psi - e12 * w_phi) / det
+        om_t = (e11 * w_phi - e21 * w_psi) / det
+        if (om_m >= 0.0) == main_pos and (om_t >= 0.0) == tail_pos:
+            return om_m, om_t, STATUS_OK
+    e11, e12, e21, e22 = input_matrix(psi, w_m >= 0.0, w_t >= 0.0, p)
+    det = e11 * e22 - e12 * e21
+    return (e22 * w_psi - e12 * w_phi) / det, (e11 * w_phi - e21 * w_psi) / det, STATUS_OK
+
+
+@njit(cache=True)
+def signed_sqrt(v: float) -> float:
+    """omega* = sgn(Omega) sqrt|Omega| (Eq. 64)."""
+    return math.copysign(math.sqrt(abs(v)), v)
+
+
+@njit(cache=True)
+def inner_loop(w_m: float, w_t: float, w_m_ref: float, w_t_ref: float, gains, p,
+               ff_m: float, ff_t: float):
+    """u = N^-1 [gamma_e - Gamma(omega)], gamma_e = -K_P^e (omega - omega*) + ff (Eqs. 55-56).
+
+    ``ff_*`` is an omega_dot* feed-forward added to gamma_e (zero for the paper's law).
+    """
+    ge_m = -gains[KP_E_M] * (w_m - w_m_ref) + ff_m
+    ge_t = -gains[KP_E_T] * (w_t - w_t_ref) + ff_t
+    g_m, g_t = gamma_terms(w_m, w_t, p)
+    return (ge_m - g_m) / p[P.n_m], (ge_t - g_t) / p[P.n_t]
+
+
+@njit(cache=True)
+def cascade_law(x, ref, gains, p, diag):
+    """The paper's controller, Eqs. 55-64: voltages (u_m, u_t, status) before saturation.
+
+    ``diag`` receives [omega_m*, omega_t*, gamma_psi, gamma_phi].
+    """
+    w_psi, w_phi, g_psi, g_phi = mechanical_demand(x, ref, gains, p, 0.0, 0.0)
+    om_m, om_t, status = solve_rotor_thrusts(x[0], w_psi, w_phi, x[4], x[5], p)
+    w_m_ref = signed_sqrt(om_m)
+    w_t_ref = signed_sqrt(om_t)
+    u_m, u_t = inner_loop(x[4], x[5], w_m_ref, w_t_ref, gains, p, 0.0, 0.0)
+    diag[0], diag[1], diag[2], diag[3] = w_m_ref, w_t_ref, g_psi, g_phi
+    return u_m, u_t, status

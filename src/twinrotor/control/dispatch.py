@@ -1,0 +1,30 @@
+"""One compiled entry point for every built-in controller: ``controller_step``.
+
+The simulator, the batch runner and the gym environment call this kernel at each
+sampling instant. A controller kind is an integer; each kind reads its gains vector,
+its nominal parameter vector and its own slice of internal state ``cstate`` (which it
+may update: integrators, filters, memories). See ``twinrotor.control.base`` for the
+recipe to add one.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from twinrotor.control.cascade import cascade_law
+
+CASCADE = 0
+STATUS_UNKNOWN_KIND = 99
+STATE_SIZE = 8  # length of cstate every kind receives
+DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
+
+
+@njit(cache=True)
+def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, diag):
+    """Voltages (u_m, u_t, status) for measured state x and reference sample ref at time t.
+
+    ``ref`` = [psi*, phi*, dpsi*, dphi*, ddpsi*, ddphi*]; ``dt`` is the sampling period.
+    """
+    if kind == CASCADE:
+        return cascade_law(x, ref, gains, p, diag)
+    return 0.0, 0.0, STATUS_UNKNOWN_KIND

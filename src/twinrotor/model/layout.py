@@ -1,0 +1,74 @@
+"""Indices into the packed parameter vector (see ``Parameters.to_vector``).
+
+Generated from ``PARAMETER_NAMES + DERIVED_NAMES``; ``tests/test_parameters.py`` checks
+that the two agree. Numba freezes these integers into the compiled kernels.
+"""
+
+k_vm = 0
+R_m = 1
+L_m = 2
+k_tm = 3
+k_um = 4
+C_Qm_pos = 5
+C_Qm_neg = 6
+f_vm = 7
+I_m = 8
+k_vt = 9
+R_t = 10
+L_t = 11
+k_tt = 12
+k_ut = 13
+C_Qt = 14
+f_vt = 15
+I_t = 16
+l_t = 17
+l_m = 18
+l_b = 19
+l_cb = 20
+r_ms = 21
+r_ts = 22
+h = 23
+m_tr = 24
+m_mr = 25
+m_cb = 26
+m_t = 27
+m_m = 28
+m_b = 29
+m_ts = 30
+m_ms = 31
+m_h = 32
+C_Tm_pos = 33
+C_Tm_neg = 34
+C_Rt = 35
+f_vpsi = 36
+f_cpsi = 37
+k_gt = 38
+C_Tt_pos = 39
+C_Tt_neg = 40
+C_Rm_pos = 41
+C_Rm_neg = 42
+f_vphi = 43
+f_cphi = 44
+C_c = 45
+phi_0 = 46
+k_gm = 47
+g = 48
+psi_min = 49
+psi_max = 50
+phi_min = 51
+phi_max = 52
+u_max = 53
+l_T1_sign = 54
+m_T1 = 55
+l_T1 = 56
+lm_T1 = 57
+J1 = 58
+m_T2 = 59
+l_T2 = 60
+lm_T2 = 61
+J2 = 62
+J3 = 63
+n_m = 64
+n_t = 65
+a_m = 66
+a_t = 67
