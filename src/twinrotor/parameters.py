@@ -20,16 +20,16 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    "Parameters",
-    "PARAMETER_NAMES",
     "DERIVED_NAMES",
+    "PARAMETER_NAMES",
     "PRESETS",
     "UNITS",
-    "get_preset",
-    "derived_quantities",
-    "ParameterError",
     "VECTOR_SIZE",
+    "ParameterError",
+    "Parameters",
     "as_parameter_vector",
+    "derived_quantities",
+    "get_preset",
 ]
 
 
@@ -205,9 +205,7 @@ UNITS: dict[str, str] = {
     **dict.fromkeys(["f_vm", "f_vt", "f_vpsi", "f_vphi"], "N m s/rad"),
     **dict.fromkeys(["I_m", "I_t"], "kg m^2"),
     **dict.fromkeys(["l_t", "l_m", "l_b", "l_cb", "r_ms", "r_ts", "h"], "m"),
-    **dict.fromkeys(
-        ["m_tr", "m_mr", "m_cb", "m_t", "m_m", "m_b", "m_ts", "m_ms", "m_h"], "kg"
-    ),
+    **dict.fromkeys(["m_tr", "m_mr", "m_cb", "m_t", "m_m", "m_b", "m_ts", "m_ms", "m_h"], "kg"),
     **dict.fromkeys(["f_cpsi", "f_cphi"], "N m"),
     **dict.fromkeys(["k_gt", "k_gm"], "N m s^2/rad"),
     "C_c": "N m/rad",
@@ -216,16 +214,59 @@ UNITS: dict[str, str] = {
     "u_max": "V",
 }
 
-_POSITIVE = (
-    "k_vm k_vt R_m R_t L_m L_t k_tm k_tt k_um k_ut I_m I_t "
-    "l_t l_m l_b l_cb r_ms r_ts h "
-    "m_tr m_mr m_cb m_t m_m m_b m_ts m_ms m_h "
-    "C_Tm_pos C_Tm_neg C_Tt_pos C_Tt_neg u_max"
-).split()
-_NON_NEGATIVE = (
-    "C_Qm_pos C_Qm_neg C_Qt f_vm f_vt C_Rt C_Rm_pos C_Rm_neg "
-    "f_vpsi f_cpsi f_vphi f_cphi C_c k_gt k_gm g"
-).split()
+_POSITIVE = [
+    "k_vm",
+    "k_vt",
+    "R_m",
+    "R_t",
+    "L_m",
+    "L_t",
+    "k_tm",
+    "k_tt",
+    "k_um",
+    "k_ut",
+    "I_m",
+    "I_t",
+    "l_t",
+    "l_m",
+    "l_b",
+    "l_cb",
+    "r_ms",
+    "r_ts",
+    "h",
+    "m_tr",
+    "m_mr",
+    "m_cb",
+    "m_t",
+    "m_m",
+    "m_b",
+    "m_ts",
+    "m_ms",
+    "m_h",
+    "C_Tm_pos",
+    "C_Tm_neg",
+    "C_Tt_pos",
+    "C_Tt_neg",
+    "u_max",
+]
+_NON_NEGATIVE = [
+    "C_Qm_pos",
+    "C_Qm_neg",
+    "C_Qt",
+    "f_vm",
+    "f_vt",
+    "C_Rt",
+    "C_Rm_pos",
+    "C_Rm_neg",
+    "f_vpsi",
+    "f_cpsi",
+    "f_vphi",
+    "f_cphi",
+    "C_c",
+    "k_gt",
+    "k_gm",
+    "g",
+]
 
 
 def _validate(p: Parameters) -> None:

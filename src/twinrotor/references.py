@@ -26,13 +26,13 @@ import numpy as np
 from numba import njit
 
 __all__ = [
-    "Reference",
-    "PaperReference",
-    "ConstantReference",
-    "StepReference",
-    "MultisineReference",
     "MAX_SINES",
     "VECTOR_SIZE",
+    "ConstantReference",
+    "MultisineReference",
+    "PaperReference",
+    "Reference",
+    "StepReference",
 ]
 
 MULTISINE = 0
@@ -152,7 +152,7 @@ class MultisineReference(Reference):
         return v
 
 
-def PaperReference() -> MultisineReference:  # noqa: N802 - reads as a class at call sites
+def PaperReference() -> MultisineReference:
     """The reference of Eqs. 65-68.
 
     psi* = 0.4 + 0.1 (2 sin(0.0785 t) + sin(0.0157 t)),
@@ -165,7 +165,7 @@ def PaperReference() -> MultisineReference:  # noqa: N802 - reads as a class at 
     )
 
 
-def ConstantReference(psi: float = 0.0, phi: float = 0.0) -> MultisineReference:  # noqa: N802
+def ConstantReference(psi: float = 0.0, phi: float = 0.0) -> MultisineReference:
     """A constant set point (psi, phi) in rad."""
     return MultisineReference(psi_offset=float(psi), phi_offset=float(phi))
 

@@ -31,7 +31,7 @@ Recipe for a new compiled controller:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
 import numpy as np
@@ -62,6 +62,15 @@ class ControllerDesign:
 
     def gains_vector(self) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def to_table(self) -> dict[str, object]:
+        """The design's gains as a config table (``kind`` plus every field but ``params``)."""
+        table: dict[str, object] = {"kind": self.name}
+        for f in fields(self):
+            if f.name != "params":
+                value = getattr(self, f.name)
+                table[f.name] = list(value) if isinstance(value, tuple) else value
+        return table
 
     def params_vector(self) -> np.ndarray:
         return self.params.to_vector()

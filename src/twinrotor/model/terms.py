@@ -19,15 +19,15 @@ from twinrotor.parameters import Parameters, as_parameter_vector
 ParamsLike = Parameters | np.ndarray | str | None
 
 __all__ = [
-    "dynamics",
-    "mass_matrix",
     "coriolis_matrix",
-    "input_matrix",
-    "gravity_vector",
+    "dynamics",
     "friction_vector",
-    "torque_vector",
-    "n_matrix",
     "gamma_vector",
+    "gravity_vector",
+    "input_matrix",
+    "mass_matrix",
+    "n_matrix",
+    "torque_vector",
 ]
 
 

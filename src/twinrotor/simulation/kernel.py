@@ -64,11 +64,11 @@ def _measure(x, opts, noisy: bool, xm) -> None:
 
 
 @njit(cache=True)
-def _accumulate(acc, k: int, t: float, x, ref, u_m: float, u_t: float, raw_m: float,
-                raw_t: float, u_max: float, settle: float, band: float) -> None:
+def _accumulate(acc, k: int, t: float, x, ref, u_m: float, u_t: float, u_max: float,
+                settle: float, band: float) -> None:
     # acc layout per axis a (base 8a): sum e^2, max|e|, sum e^2 settled, n settled,
     # max|e| settled, sum|e|, first in band, last out of band; per input (base 16+4j):
-    # peak |u|, sum u^2, saturated count, unused
+    # peak |u|, sum u^2, count of samples at the limit, unused
     for a in range(2):
         e = abs(x[a] - ref[a])
         b = 8 * a
@@ -86,11 +86,10 @@ def _accumulate(acc, k: int, t: float, x, ref, u_m: float, u_t: float, raw_m: fl
             acc[b + 7] = k
     for j in range(2):
         u = u_m if j == 0 else u_t
-        raw = raw_m if j == 0 else raw_t
         b = 16 + 4 * j
         acc[b] = max(acc[b], abs(u))
         acc[b + 1] += u * u
-        if abs(raw) > u_max:
+        if abs(u) >= u_max:
             acc[b + 2] += 1.0
 
 
@@ -180,7 +179,7 @@ def run_kernel(x, p, ctrl_kind, gains, p_ctrl, cstate, ref_kind, ref_vec, dt, n_
             row[16] = diag[3]
         if k == n_steps:
             break
-        _accumulate(acc, k, t, x, ref, u_m, u_t, cmd_m, cmd_t, u_max, settle, band)
+        _accumulate(acc, k, t, x, ref, u_m, u_t, u_max, settle, band)
         tau_psi = opts[OPT_TAU_PSI]
         tau_phi = opts[OPT_TAU_PHI]
         if noisy and opts[OPT_TAU_STD] > 0.0:

@@ -1,0 +1,60 @@
+"""twinrotor: the Twin Rotor MIMO System, modelled, controlled and simulated.
+
+The public API, re-exported from its modules (nothing is defined here).
+"""
+
+from twinrotor.config import ConfigError, SimulationConfig, SimulationOptions, load_config
+from twinrotor.control.base import ControllerDesign, ControllerError, SampledController
+from twinrotor.control.designs import CONTROLLERS, CascadeController
+from twinrotor.model.terms import (
+    coriolis_matrix,
+    dynamics,
+    friction_vector,
+    gamma_vector,
+    gravity_vector,
+    input_matrix,
+    mass_matrix,
+    n_matrix,
+    torque_vector,
+)
+from twinrotor.parameters import PRESETS, ParameterError, Parameters
+from twinrotor.references import (
+    ConstantReference,
+    MultisineReference,
+    PaperReference,
+    StepReference,
+)
+from twinrotor.simulation.run import Result, SimulationDiverged, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CONTROLLERS",
+    "PRESETS",
+    "CascadeController",
+    "ConfigError",
+    "ConstantReference",
+    "ControllerDesign",
+    "ControllerError",
+    "MultisineReference",
+    "PaperReference",
+    "ParameterError",
+    "Parameters",
+    "Result",
+    "SampledController",
+    "SimulationConfig",
+    "SimulationDiverged",
+    "SimulationOptions",
+    "StepReference",
+    "coriolis_matrix",
+    "dynamics",
+    "friction_vector",
+    "gamma_vector",
+    "gravity_vector",
+    "input_matrix",
+    "load_config",
+    "mass_matrix",
+    "n_matrix",
+    "simulate",
+    "torque_vector",
+]

@@ -1,0 +1,1 @@
+"""Fixed-step closed-loop simulation (compiled), the batch runner and reference solvers."""
