@@ -136,7 +136,7 @@ def test_linear_model_predicts_small_nonlinear_response() -> None:
     for delta in (0.02, 0.01):
         du = np.array([delta, -delta])
         sol = scipy.integrate.solve_ivp(
-            lambda t, x: dynamics(x, op.voltage + du, p), (0, T), np.array(op.state),
+            lambda t, x, du=du: dynamics(x, op.voltage + du, p), (0, T), np.array(op.state),
             rtol=1e-11, atol=1e-12,
         )  # fmt: skip
         dx_nl = sol.y[:, -1] - op.state

@@ -73,8 +73,8 @@ def jacobians(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(A, B): Jacobians of dx/dt (Eqs. 9, 45) in x (6x6) and u (6x2) at (state, voltage).
 
-    Coulomb friction is excluded on an axis at rest (see the module docstring). The point need not be an
-    equilibrium. Raises ValueError if it is on a stop or the voltage is saturated.
+    Coulomb friction is excluded on an axis at rest (see the module docstring). The point
+    need not be an equilibrium. Raises ValueError if it is on a stop or the voltage is saturated.
     """
     x0 = as_vector(state, STATE_NAMES, "state")
     u0 = as_vector(voltage, VOLTAGE_NAMES, "voltage")
