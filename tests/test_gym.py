@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import struct
+import subprocess
 import sys
 import warnings
 from pathlib import Path
@@ -57,6 +58,17 @@ def test_registered_with_both_entry_points():
     venv = gymnasium.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
     assert isinstance(venv.unwrapped, TwinRotorVectorEnv)
     assert venv.reset(seed=0)[0].shape == (3, len(OBSERVATION_NAMES))
+
+
+def test_package_imports_without_gymnasium():
+    code = (
+        "import sys; sys.modules['gymnasium'] = None\n"
+        "import twinrotor.gym as g\n"
+        "assert g.register_envs() is False\n"
+        "try:\n    g.TwinRotorEnv\nexcept ImportError as e:\n    print(e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "pip install 'twinrotor[gym]'" in out.stdout
 
 
 def test_spaces_and_options_documented_shape():

@@ -27,5 +27,11 @@ def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
 
-        return getattr(importlib.import_module(_LAZY[name]), name)
+        try:
+            module = importlib.import_module(_LAZY[name])
+        except ImportError as exc:
+            raise ImportError(
+                f"twinrotor.gym.{name} needs Gymnasium: pip install 'twinrotor[gym]' ({exc})"
+            ) from exc
+        return getattr(module, name)
     raise AttributeError(f"module 'twinrotor.gym' has no attribute {name!r}")

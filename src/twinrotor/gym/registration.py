@@ -1,7 +1,7 @@
 """Registration of ``TwinRotor-v0`` with Gymnasium, guarded and cheap.
 
 Importing this module imports neither Gymnasium nor the environment. ``register_envs()``
-registers the id if Gymnasium is installed (importing it, about 60 ms on top of numpy)
+registers the id if Gymnasium can be imported (about 60 ms on top of numpy)
 and returns whether it did; it is idempotent. ``twinrotor.gym`` calls it on import, so
 ``gymnasium.make("twinrotor.gym:TwinRotor-v0")`` works with no other wiring.
 
@@ -10,8 +10,6 @@ so registration has to happen on import.)
 """
 
 from __future__ import annotations
-
-import importlib.util
 
 __all__ = ["ENV_ID", "register_envs"]
 
@@ -22,9 +20,10 @@ VECTOR_ENTRY_POINT = "twinrotor.gym.vector:TwinRotorVectorEnv"
 
 def register_envs() -> bool:
     """Register ``TwinRotor-v0`` (single and vector entry points) if Gymnasium is present."""
-    if importlib.util.find_spec("gymnasium") is None:
+    try:
+        import gymnasium
+    except ImportError:
         return False
-    import gymnasium
 
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(

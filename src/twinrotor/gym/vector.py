@@ -45,7 +45,7 @@ from twinrotor.references import VECTOR_SIZE as REF_SIZE
 __all__ = ["PARALLEL_MIN_ENVS", "TwinRotorVectorEnv"]
 
 #: With ``parallel=None`` the batch is stepped on all numba threads from this size on
-PARALLEL_MIN_ENVS = 32
+PARALLEL_MIN_ENVS = 64
 
 
 class TwinRotorVectorEnv(VectorEnv):
