@@ -3,6 +3,7 @@
 The public API, re-exported from its modules (nothing is defined here).
 """
 
+import twinrotor._jit  # noqa: F401  (first: sets numba's cache folder for every kernel)
 from twinrotor.config import ConfigError, SimulationConfig, SimulationOptions, load_config
 from twinrotor.control.base import ControllerDesign, ControllerError, SampledController
 from twinrotor.control.designs import CONTROLLERS, CascadeController

@@ -62,11 +62,12 @@ def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra:
         ref[5] - gains[KD_M_PHI] * (dphi - ref[3]) - gains[KP_M_PHI] * (phi - ref[1])
         + gamma_phi_extra
     )
-    m11, m12, m22 = mass_matrix(psi, p)
-    c11, c12, c21, c22 = coriolis_matrix(psi, dpsi, dphi, p)
+    s, c = math.sin(psi), math.cos(psi)
+    m11, m12, m22 = mass_matrix(s, c, p)
+    c11, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
     f_psi, f_phi = friction_torque(dpsi, dphi, p)
-    _, cable = cable_and_reaction_torque(psi, phi, 0.0, 0.0, p)
-    d_psi = c11 * dpsi + c12 * dphi + gravity_torque(psi, p) + f_psi  # Eq. 59
+    _, cable = cable_and_reaction_torque(c, phi, 0.0, 0.0, p)
+    d_psi = c11 * dpsi + c12 * dphi + gravity_torque(s, c, p) + f_psi  # Eq. 59
     d_phi = c21 * dpsi + c22 * dphi + f_phi + cable  # Eq. 60
     return m11 * g_psi + m12 * g_phi + d_psi, m12 * g_psi + m22 * g_phi + d_phi, g_psi, g_phi
 
@@ -78,18 +79,19 @@ def solve_rotor_thrusts(psi: float, w_psi: float, w_phi: float, w_m: float, w_t:
     Returns (Omega_m, Omega_t, status); w_m, w_t are the measured speeds used only for
     the fallback pattern.
     """
-    if abs(math.cos(psi)) < COS_PSI_MIN:
+    c = math.cos(psi)
+    if abs(c) < COS_PSI_MIN:
         return 0.0, 0.0, STATUS_SINGULAR_E
     for pattern in range(4):
         main_pos = pattern < 2
         tail_pos = pattern % 2 == 0
-        e11, e12, e21, e22 = input_matrix(psi, main_pos, tail_pos, p)
+        e11, e12, e21, e22 = input_matrix(c, main_pos, tail_pos, p)
         det = e11 * e22 - e12 * e21
         om_m = (e22 * w_psi - e12 * w_phi) / det
         om_t = (e11 * w_phi - e21 * w_psi) / det
         if (om_m >= 0.0) == main_pos and (om_t >= 0.0) == tail_pos:
             return om_m, om_t, STATUS_OK
-    e11, e12, e21, e22 = input_matrix(psi, w_m >= 0.0, w_t >= 0.0, p)
+    e11, e12, e21, e22 = input_matrix(c, w_m >= 0.0, w_t >= 0.0, p)
     det = e11 * e22 - e12 * e21
     return (e22 * w_psi - e12 * w_phi) / det, (e11 * w_phi - e21 * w_psi) / det, STATUS_OK
 

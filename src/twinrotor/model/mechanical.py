@@ -3,6 +3,9 @@
 Eq. 45:  M(q) q_ddot + C(q, q_dot) q_dot + G(q) + F(q_dot) + T(q, omega_dot) = E(q) Omega,
 with q = [psi, phi] and Omega = [omega_m |omega_m|, omega_t |omega_t|].
 
+The kernels take s = sin(psi) and c = cos(psi) from their caller, which computes them
+once per evaluation (trigonometric calls dominate the cost of the right-hand side).
+
 Short names: a = l_T2 m_T2 and b = l_T1 m_T1 (the sign of b is erratum 1, selected by the
 parameter vector). The direction-dependent thrust and drag coefficients of E (Tables 4-5)
 are chosen by the sign of the rotor speed they multiply.
@@ -16,17 +19,14 @@ step there. No smoothing is applied, so the model stays the paper's.
 
 from __future__ import annotations
 
-import math
-
 from numba import njit
 
 from twinrotor.model import layout as P
 
 
 @njit(cache=True)
-def mass_matrix(psi: float, p) -> tuple[float, float, float]:
+def mass_matrix(s: float, c: float, p) -> tuple[float, float, float]:
     """M(q) of Eq. 46 as (M11, M12, M22); M21 = M12. Units kg m^2."""
-    s, c = math.sin(psi), math.cos(psi)
     m11 = p[P.J1] + p[P.J2]
     m12 = p[P.h] * (p[P.lm_T2] * c - p[P.lm_T1] * s)
     m22 = (
@@ -40,20 +40,20 @@ def mass_matrix(psi: float, p) -> tuple[float, float, float]:
 
 @njit(cache=True)
 def coriolis_matrix(
-    psi: float, dpsi: float, dphi: float, p
+    s: float, c: float, dpsi: float, dphi: float, p
 ) -> tuple[float, float, float, float]:
     """C(q, q_dot) of Eq. 47 as (C11, C12, C21, C22), as printed (not the Christoffel form)."""
-    s2 = math.sin(2.0 * psi)
+    s2 = 2.0 * s * c
     c12 = 0.5 * (p[P.J1] - p[P.J2]) * s2 * dphi
-    c21 = -p[P.h] * (p[P.lm_T1] * math.cos(psi) + p[P.lm_T2] * math.sin(psi)) * dpsi
+    c21 = -p[P.h] * (p[P.lm_T1] * c + p[P.lm_T2] * s) * dpsi
     c22 = (p[P.J2] - p[P.J1]) * s2 * dpsi
     return 0.0, c12, c21, c22
 
 
 @njit(cache=True)
-def gravity_torque(psi: float, p) -> float:
+def gravity_torque(s: float, c: float, p) -> float:
     """G_psi of Eq. 51 in N m (G_phi = 0): g (l_T1 m_T1 cos psi + l_T2 m_T2 sin psi)."""
-    return p[P.g] * (p[P.lm_T1] * math.cos(psi) + p[P.lm_T2] * math.sin(psi))
+    return p[P.g] * (p[P.lm_T1] * c + p[P.lm_T2] * s)
 
 
 @njit(cache=True)
@@ -66,14 +66,13 @@ def friction_torque(dpsi: float, dphi: float, p) -> tuple[float, float]:
 
 @njit(cache=True)
 def input_matrix(
-    psi: float, main_positive: bool, tail_positive: bool, p
+    c: float, main_positive: bool, tail_positive: bool, p
 ) -> tuple[float, float, float, float]:
     """E(q) of Eq. 48 as (E11, E12, E21, E22) for the given rotor directions.
 
     ``main_positive`` selects C_Tm_pos and C_Rm_pos (omega_m >= 0) or the _neg values;
     ``tail_positive`` selects C_Tt_pos or C_Tt_neg.
     """
-    c = math.cos(psi)
     c_tm = p[P.C_Tm_pos] if main_positive else p[P.C_Tm_neg]
     c_rm = p[P.C_Rm_pos] if main_positive else p[P.C_Rm_neg]
     c_tt = p[P.C_Tt_pos] if tail_positive else p[P.C_Tt_neg]
@@ -82,11 +81,11 @@ def input_matrix(
 
 @njit(cache=True)
 def cable_and_reaction_torque(
-    psi: float, phi: float, domega_m: float, domega_t: float, p
+    c: float, phi: float, domega_m: float, domega_t: float, p
 ) -> tuple[float, float]:
     """T(q, omega_dot) of Eq. 53 in N m: cable spring minus the rotor reaction torques."""
     t_psi = -p[P.k_gt] * domega_t
-    t_phi = p[P.C_c] * (phi - p[P.phi_0]) - p[P.k_gm] * domega_m * math.cos(psi)
+    t_phi = p[P.C_c] * (phi - p[P.phi_0]) - p[P.k_gm] * domega_m * c
     return t_psi, t_phi
 
 

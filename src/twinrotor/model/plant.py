@@ -22,6 +22,8 @@ Away from the stops neither rule is active, so the smooth dynamics are untouched
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 from twinrotor.model import layout as P
@@ -53,19 +55,20 @@ def plant_rhs(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, out)
     u_max = p[P.u_max]
     dw_m, dw_t = rotor_acceleration(w_m, w_t, saturate(u_m, u_max), saturate(u_t, u_max), p)
 
-    e11, e12, e21, e22 = input_matrix(psi, w_m >= 0.0, w_t >= 0.0, p)
+    s, c = math.sin(psi), math.cos(psi)
+    e11, e12, e21, e22 = input_matrix(c, w_m >= 0.0, w_t >= 0.0, p)
     om_m = w_m * abs(w_m)
     om_t = w_t * abs(w_t)
-    c11, c12, c21, c22 = coriolis_matrix(psi, dpsi, dphi, p)
+    c11, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
     f_psi, f_phi = friction_torque(dpsi, dphi, p)
-    t_psi, t_phi = cable_and_reaction_torque(psi, phi, dw_m, dw_t, p)
+    t_psi, t_phi = cable_and_reaction_torque(c, phi, dw_m, dw_t, p)
     r_psi = (
         e11 * om_m + e12 * om_t - (c11 * dpsi + c12 * dphi)
-        - gravity_torque(psi, p) - f_psi - t_psi + tau_psi
+        - gravity_torque(s, c, p) - f_psi - t_psi + tau_psi
     )
     r_phi = e21 * om_m + e22 * om_t - (c21 * dpsi + c22 * dphi) - f_phi - t_phi + tau_phi
 
-    m11, m12, m22 = mass_matrix(psi, p)
+    m11, m12, m22 = mass_matrix(s, c, p)
     det = m11 * m22 - m12 * m12
     dd_psi = (m22 * r_psi - m12 * r_phi) / det
     dd_phi = (m11 * r_phi - m12 * r_psi) / det
@@ -103,19 +106,25 @@ def _pushes_into_stop(angle: float, accel: float, lower: float, upper: float) ->
 
 @njit(cache=True)
 def apply_stops(x, p) -> None:
-    """Perfectly inelastic impact: put an axis past a stop back on it, remove its velocity."""
-    if x[0] >= p[P.psi_max] and x[2] >= 0.0:
+    """Perfectly inelastic impact: put an axis past a stop back on it, remove its velocity.
+
+    The position is clamped whatever the velocity: within one step the stage derivatives
+    can leave an axis slightly past its stop yet already moving away from it (Coulomb
+    friction flips sign between RK4 stages while resting on a stop). Only a velocity into
+    the stop is removed.
+    """
+    if x[0] >= p[P.psi_max]:
         x[0] = p[P.psi_max]
-        x[2] = 0.0
-    elif x[0] <= p[P.psi_min] and x[2] <= 0.0:
+        x[2] = min(x[2], 0.0)
+    elif x[0] <= p[P.psi_min]:
         x[0] = p[P.psi_min]
-        x[2] = 0.0
-    if x[1] >= p[P.phi_max] and x[3] >= 0.0:
+        x[2] = max(x[2], 0.0)
+    if x[1] >= p[P.phi_max]:
         x[1] = p[P.phi_max]
-        x[3] = 0.0
-    elif x[1] <= p[P.phi_min] and x[3] <= 0.0:
+        x[3] = min(x[3], 0.0)
+    elif x[1] <= p[P.phi_min]:
         x[1] = p[P.phi_min]
-        x[3] = 0.0
+        x[3] = max(x[3], 0.0)
 
 
 @njit(cache=True)

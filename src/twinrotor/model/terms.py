@@ -7,6 +7,8 @@ packed vector, or None for the ``paper`` preset) and calls the compiled kernel o
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from twinrotor._checks import STATE_NAMES, VOLTAGE_NAMES, as_vector
@@ -55,7 +57,7 @@ def dynamics(
 def mass_matrix(q: np.ndarray, params: ParamsLike = None) -> np.ndarray:
     """Inertia matrix M(q) of Eq. 46 (kg m^2), q = [psi, phi]."""
     psi = as_vector(q, ("psi", "phi"), "q")[0]
-    m11, m12, m22 = _mech.mass_matrix(psi, as_parameter_vector(params))
+    m11, m12, m22 = _mech.mass_matrix(math.sin(psi), math.cos(psi), as_parameter_vector(params))
     return np.array([[m11, m12], [m12, m22]])
 
 
@@ -63,7 +65,8 @@ def coriolis_matrix(q: np.ndarray, dq: np.ndarray, params: ParamsLike = None) ->
     """C(q, q_dot) of Eq. 47 (kg m^2/s), as printed in the paper."""
     psi = as_vector(q, ("psi", "phi"), "q")[0]
     dpsi, dphi = as_vector(dq, ("dpsi", "dphi"), "dq")
-    c11, c12, c21, c22 = _mech.coriolis_matrix(psi, dpsi, dphi, as_parameter_vector(params))
+    p = as_parameter_vector(params)
+    c11, c12, c21, c22 = _mech.coriolis_matrix(math.sin(psi), math.cos(psi), dpsi, dphi, p)
     return np.array([[c11, c12], [c21, c22]])
 
 
@@ -71,14 +74,15 @@ def input_matrix(q: np.ndarray, omega: np.ndarray, params: ParamsLike = None) ->
     """E(q) of Eq. 48 (N m s^2/rad^2), coefficients chosen by the signs of omega."""
     psi = as_vector(q, ("psi", "phi"), "q")[0]
     w = as_vector(omega, ("omega_m", "omega_t"), "omega")
-    e = _mech.input_matrix(psi, w[0] >= 0.0, w[1] >= 0.0, as_parameter_vector(params))
+    e = _mech.input_matrix(math.cos(psi), w[0] >= 0.0, w[1] >= 0.0, as_parameter_vector(params))
     return np.array([[e[0], e[1]], [e[2], e[3]]])
 
 
 def gravity_vector(q: np.ndarray, params: ParamsLike = None) -> np.ndarray:
     """G(q) of Eq. 51 (N m)."""
     psi = as_vector(q, ("psi", "phi"), "q")[0]
-    return np.array([_mech.gravity_torque(psi, as_parameter_vector(params)), 0.0])
+    p = as_parameter_vector(params)
+    return np.array([_mech.gravity_torque(math.sin(psi), math.cos(psi), p), 0.0])
 
 
 def friction_vector(dq: np.ndarray, params: ParamsLike = None) -> np.ndarray:
@@ -92,7 +96,9 @@ def torque_vector(q: np.ndarray, domega: np.ndarray, params: ParamsLike = None) 
     psi, phi = as_vector(q, ("psi", "phi"), "q")
     dw = as_vector(domega, ("domega_m", "domega_t"), "domega")
     return np.array(
-        _mech.cable_and_reaction_torque(psi, phi, dw[0], dw[1], as_parameter_vector(params))
+        _mech.cable_and_reaction_torque(
+            math.cos(psi), phi, dw[0], dw[1], as_parameter_vector(params)
+        )
     )
 
 

@@ -1,0 +1,167 @@
+"""Many runs at once: ``simulate_batch`` runs N closed loops in parallel over the cores.
+
+Each run has its own plant parameter vector, initial state, controller gains,
+reference and options (noise, delay, disturbances, seed); everything not given is
+taken from the base config. The controller kind and the timing (dt, duration,
+substeps) are shared. Metrics are accumulated inside the compiled loop, so memory is
+O(N) unless trajectories are asked for, and then only every ``record_every``-th sample
+is kept: 10,000 runs x 400 s with metrics only need a few MB.
+
+Every run goes through the same compiled ``run_kernel`` as :func:`simulate`, so a
+batch gives bit-for-bit the same numbers as the same runs made one by one.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+
+from twinrotor.config import SimulationConfig, SimulationOptions
+from twinrotor.control.dispatch import STATE_SIZE
+from twinrotor.parameters import VECTOR_SIZE, Parameters
+from twinrotor.references import VECTOR_SIZE as REF_SIZE
+from twinrotor.references import Reference
+from twinrotor.simulation import layout as L
+from twinrotor.simulation.kernel import run_batch_kernel
+from twinrotor.simulation.run import resolve_config
+
+__all__ = ["BatchResult", "simulate_batch"]
+
+
+@dataclass
+class BatchResult:
+    """Per-run metrics (N, n_metrics), final states (N, 6), status (N, 2) = (code, step)
+    and, if asked for, decimated records (N, n_rows, n_signals)."""
+
+    config: SimulationConfig
+    metrics: np.ndarray
+    final_states: np.ndarray
+    status: np.ndarray
+    record: np.ndarray | None
+    wall_time: float
+
+    @property
+    def n_runs(self) -> int:
+        return self.metrics.shape[0]
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Boolean mask of the runs that finished (no divergence, no controller error)."""
+        return self.status[:, 0] == 0
+
+    def metrics_frame(self):  # -> pandas.DataFrame
+        """Metrics by name, one row per run, with ``status`` and ``failed_at`` (s)."""
+        import pandas as pd
+
+        frame = pd.DataFrame(self.metrics, columns=list(L.METRICS))
+        frame.insert(0, "status", self.status[:, 0])
+        failed_at = np.where(self.ok, np.nan, self.status[:, 1] * self.config.dt)
+        frame.insert(1, "failed_at", failed_at)
+        return frame
+
+
+def _rows(values: Any, n: int, width: int, what: str, pack: Callable | None = None
+          ) -> np.ndarray:
+    """An (n, width) float64 array from a single row, n rows, or objects packed by ``pack``."""
+    if pack is not None and isinstance(values, Sequence) and values and not isinstance(
+        values[0], int | float | np.floating | np.ndarray | Sequence
+    ):
+        values = [pack(v) for v in values]
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = np.broadcast_to(arr, (n, arr.shape[0]))
+    if arr.shape != (n, width):
+        raise ValueError(f"{what} must have shape ({n}, {width}) or ({width},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        row, col = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{what}[{row}, {col}] must be finite, got {arr[row, col]!r}")
+    return np.ascontiguousarray(arr)
+
+
+def simulate_batch(
+    config: SimulationConfig | str | Path | dict[str, Any] | None = None,
+    *,
+    n_runs: int | None = None,
+    params: Sequence[Parameters] | np.ndarray | None = None,
+    initial_states: np.ndarray | None = None,
+    gains: np.ndarray | None = None,
+    references: Sequence[Reference] | np.ndarray | None = None,
+    options: Sequence[SimulationOptions] | np.ndarray | None = None,
+    controller_params: Sequence[Parameters] | np.ndarray | None = None,
+    duration: float | None = None,
+    record_every: int = 0,
+    threads: int | None = None,
+    chunk_size: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> BatchResult:
+    """Run N closed loops of ``config`` with per-run overrides, in parallel.
+
+    N is ``n_runs`` or the length of the first per-run argument given. ``params`` and
+    ``controller_params`` are Parameters or packed vectors (the controller keeps the
+    config's nominal model unless told otherwise); ``references`` share one kind.
+    ``record_every`` > 0 keeps every n-th sample of each run. ``threads`` caps numba's
+    threads; runs are processed in chunks of ``chunk_size`` and ``progress(k)`` is
+    called with the number of runs finished after each chunk.
+    """
+    cfg = resolve_config(config, duration=duration)
+    given = [a for a in (params, initial_states, gains, references, options, controller_params)
+             if a is not None and np.ndim(a) >= 1 and not isinstance(a, str)]
+    if n_runs is None:
+        lengths = [len(a) for a in given if np.ndim(a) == 2 or not np.isscalar(a[0])]
+        n_runs = lengths[0] if lengths else 1
+    if isinstance(n_runs, bool) or not isinstance(n_runs, int | np.integer) or n_runs < 1:
+        raise ValueError(f"n_runs must be a positive integer, got {n_runs!r}")
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 0:
+        raise ValueError(f"record_every must be an integer >= 0, got {record_every!r}")
+    n = int(n_runs)
+    ctrl = cfg.controller
+    p = _rows(cfg.params.to_vector() if params is None else params, n, VECTOR_SIZE, "params",
+              Parameters.to_vector)
+    p_ctrl = _rows(ctrl.params_vector() if controller_params is None else controller_params,
+                   n, VECTOR_SIZE, "controller_params", Parameters.to_vector)
+    x0 = _rows(cfg.initial_state if initial_states is None else initial_states, n, 6,
+               "initial_states")
+    g = _rows(ctrl.gains_vector() if gains is None else gains, n, ctrl.gains_vector().size,
+              "gains")
+    if references is not None and not isinstance(references, np.ndarray):
+        kinds = {r.kind for r in references}
+        if kinds != {cfg.reference.kind}:
+            raise ValueError("all references of a batch must be of the config's kind")
+    refs = _rows(cfg.reference.to_vector() if references is None else references, n, REF_SIZE,
+                 "references", Reference.to_vector)
+    opts = _rows(cfg.options.to_vector() if options is None else options, n, L.N_OPTIONS,
+                 "options", SimulationOptions.to_vector)
+    cstate = np.ascontiguousarray(np.broadcast_to(ctrl.initial_state(), (n, STATE_SIZE)))
+
+    steps = cfg.n_steps
+    n_rec = steps // record_every + 1 if record_every else 1
+    record = np.empty((n if record_every else 1, n_rec, L.N_SIGNALS))
+    metrics = np.full((n, L.N_METRICS), np.nan)
+    x_final = np.empty((n, 6))
+    status = np.zeros((n, 2), dtype=np.int64)
+    chunk = chunk_size or n
+    old_threads = numba.get_num_threads()
+    if threads is not None:
+        numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    start = time.perf_counter()
+    try:
+        for lo in range(0, n, chunk):
+            hi = min(n, lo + chunk)
+            sl = slice(lo, hi)
+            run_batch_kernel(
+                x0[sl], p[sl], ctrl.kind, g[sl], p_ctrl[sl], cstate[sl], cfg.reference.kind,
+                refs[sl], cfg.dt, steps, cfg.substeps, record_every, opts[sl],
+                record[sl] if record_every else record, metrics[sl], x_final[sl], status[sl],
+            )  # fmt: skip
+            if progress is not None:
+                progress(hi)
+    finally:
+        numba.set_num_threads(old_threads)
+    wall = time.perf_counter() - start
+    return BatchResult(cfg, metrics, x_final, status, record if record_every else None, wall)
