@@ -141,9 +141,25 @@ class Parameters:
         with path.open("rb") as fh:
             data = tomllib.load(fh)
         section: dict[str, Any] = data.get(table, {})
-        preset = section.get("preset", "paper")
+        if not isinstance(section, dict):
+            raise ParameterError(f"{path}: [{table}] must be a table, got {section!r}")
+        unknown = [k for k in section if k not in ("preset", "parameters")]
+        if unknown:
+            raise ParameterError(
+                f"{path}: unknown key {unknown[0]!r} in [{table}] (known keys: preset, "
+                f"parameters; parameter overrides go in [{table}.parameters])"
+            )
+        overrides = section.get("parameters", {})
+        if not isinstance(overrides, dict):
+            raise ParameterError(
+                f"{path}: [{table}.parameters] must be a table, got {overrides!r}"
+            )
         try:
-            return cls.preset(preset, **section.get("parameters", {}))
+            preset = get_preset(section.get("preset", "paper"))
+        except ParameterError as exc:
+            raise ParameterError(f"{path}: [{table}] preset: {exc}") from None
+        try:
+            return preset.with_overrides(**overrides)
         except ParameterError as exc:
             raise ParameterError(f"{path}: [{table}.parameters]: {exc}") from None
 
