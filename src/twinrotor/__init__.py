@@ -7,6 +7,7 @@ import twinrotor._jit  # noqa: F401  (first: sets numba's cache folder for every
 from twinrotor.config import ConfigError, SimulationConfig, SimulationOptions, load_config
 from twinrotor.control.base import ControllerDesign, ControllerError, SampledController
 from twinrotor.control.designs import CONTROLLERS, CascadeController
+from twinrotor.gym.registration import register_on_gymnasium_import
 from twinrotor.model.terms import (
     coriolis_matrix,
     dynamics,
@@ -28,6 +29,8 @@ from twinrotor.references import (
 from twinrotor.simulation.run import Result, SimulationDiverged, simulate
 
 __version__ = "0.1.0"
+
+register_on_gymnasium_import()  # TwinRotor-v0, without importing Gymnasium here
 
 __all__ = [
     "CONTROLLERS",

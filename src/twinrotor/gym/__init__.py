@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from twinrotor.gym.registration import ENV_ID, register_envs
+from twinrotor.gym.registration import ENV_ID, register_envs, register_on_gymnasium_import
 
 __all__ = ["ENV_ID", "EnvConfig", "TwinRotorEnv", "TwinRotorVectorEnv", "register_envs"]
 
@@ -20,7 +20,7 @@ _LAZY = {
     "EnvConfig": "twinrotor.gym.config",
 }
 
-register_envs()
+register_on_gymnasium_import()
 
 
 def __getattr__(name: str) -> Any:
