@@ -119,7 +119,7 @@ def _raise_on_status(status: int, step: int, dt: float, x: np.ndarray) -> None:
     t = step * dt
     if status == L.STATUS_DIVERGED:
         bad = [
-            f"{name} = {value!r}"
+            f"{name} = {float(value):.6g}"
             for name, value in zip(STATE_NAMES, x, strict=True)
             if not abs(value) < L.DIVERGENCE_LIMIT
         ]
