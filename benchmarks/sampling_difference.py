@@ -1,7 +1,9 @@
 """Sampled (ZOH) loop vs the continuous-time cascade: max |q difference| per controller period.
 
-Prints the numbers quoted in the README (section Accuracy). Run: python benchmarks/sampling_difference.py
+Prints the numbers quoted in the README (section Accuracy):
+    python benchmarks/sampling_difference.py
 """
+
 import numpy as np
 
 import twinrotor as tr
@@ -9,10 +11,12 @@ from twinrotor.simulation.accuracy import integrate_continuous
 
 cfg = tr.simulate(duration=0.001).config
 times, states = integrate_continuous(cfg, np.zeros(6), 0.0, 20.0, rtol=1e-10, atol=1e-12)
+print("controller period | start (t < 10 s): psi, phi | settled (10 <= t <= 20 s): psi, phi")
 for period in (0.0005, 0.001, 0.002, 0.004, 0.01):
     r = tr.simulate(duration=20.0, dt=period)
-    tt = r.t
-    s = np.array([np.interp(tt, times, states[:, i]) for i in range(2)]).T
-    d = np.abs(r.record[:, 1:3] - s)
-    late = tt >= 10
-    print(f"dt={period*1e3:g} ms: start max |dpsi|={d[~late,0].max():.2e} |dphi|={d[~late,1].max():.2e}; t>=10: {d[late,0].max():.2e} {d[late,1].max():.2e}")
+    cont = np.array([np.interp(r.t, times, states[:, i]) for i in range(2)]).T
+    d = np.abs(r.record[:, 1:3] - cont)
+    late = r.t >= 10
+    start, settled = d[~late].max(axis=0), d[late].max(axis=0)
+    s, t = start, settled
+    print(f"{period * 1e3:6g} ms | {s[0]:.2e} {s[1]:.2e} | {t[0]:.2e} {t[1]:.2e}")
