@@ -20,7 +20,7 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
 )  # fmt: skip
 
 
-def _default_out(command: str) -> Path:
+def default_out(command: str) -> Path:
     return Path("twinrotor-out") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
@@ -47,7 +47,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from twinrotor.simulation.run import resolve_config, simulate
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)
-    out = args.out or _default_out("simulate")
+    out = args.out or default_out("simulate")
     if out.exists() and not args.overwrite and any(out.iterdir()):
         raise FileExistsError(f"output folder {str(out)!r} exists and is not empty "
                               "(use --overwrite to replace it)")
@@ -88,7 +88,10 @@ def _summary(result) -> str:
     return "\n".join(rows)
 
 
-COMMANDS: list[Callable] = [_add_simulate]
+def _commands() -> list[Callable]:
+    from twinrotor import cli_compare
+
+    return [_add_simulate, cli_compare.add_parser]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -96,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="twinrotor", description="Twin Rotor MIMO System: simulation and studies."
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in COMMANDS:
+    for add in _commands():
         add(sub)
     return parser
 

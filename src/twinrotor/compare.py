@@ -160,11 +160,13 @@ def compare(
     *,
     dt: float = 1e-3,
     substeps: int = 1,
+    records: dict[tuple[str, str], np.ndarray] | None = None,
 ) -> pd.DataFrame:
     """One row per (controller, scenario) with the metrics listed in the module docstring.
 
     ``controllers`` is a mapping label -> design or a sequence of designs (labelled by
-    their ``name``); ``scenarios`` defaults to :func:`default_scenarios`.
+    their ``name``); ``scenarios`` defaults to :func:`default_scenarios`. If ``records``
+    is a dict, it receives the (decimated) record of each run under (label, scenario).
     """
     if not isinstance(controllers, Mapping):
         controllers = {c.name: c for c in controllers}
@@ -173,6 +175,8 @@ def compare(
     for scen in scenarios:
         for label, design in controllers.items():
             status, m, rec = run(design, scen, dt=dt, substeps=substeps)
+            if records is not None:
+                records[(label, scen.name)] = rec
             tail = rec[rec[:, 0] >= 0.9 * scen.duration]
             row: dict[str, object] = {"controller": label, "scenario": scen.name}
             for a, axis in enumerate(("psi", "phi")):

@@ -1,0 +1,147 @@
+"""``twinrotor compare``: controllers side by side on the scenarios of ``twinrotor.compare``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from twinrotor.config import ConfigError, load_config
+from twinrotor.control.base import ControllerDesign
+from twinrotor.control.designs import CONTROLLERS
+
+__all__ = ["add_parser"]
+
+COLUMNS = {
+    "rms_settled_psi": "RMS e_ψ settled [rad]", "rms_settled_phi": "RMS e_φ settled [rad]",
+    "max_psi": "max abs e_ψ [rad]", "max_phi": "max abs e_φ [rad]",
+    "settling_psi": "settle ψ [s]", "settling_phi": "settle φ [s]",
+    "overshoot_psi": "overshoot ψ [%]", "overshoot_phi": "overshoot φ [%]",
+    "energy": "∫u² [V²s]", "saturated": "saturated [s]",
+}  # fmt: skip
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="run several controllers on the same scenarios; tables and overlay figures",
+        description="Compare controllers on the paper reference (nominal and with -15 %% "
+        "thrust), a pitch step, a yaw step and a disturbance torque.",
+    )
+    p.add_argument("--controllers", default=",".join(CONTROLLERS),
+                   help=f"comma-separated built-in names (default: {','.join(CONTROLLERS)})")
+    p.add_argument("--config", type=Path, action="append", default=[],
+                   help="TOML file whose [controller] table adds a tuned controller "
+                        "(repeatable), e.g. configs/pid.toml")
+    p.add_argument("--scenarios", help="comma-separated scenario names (default: all)")
+    p.add_argument("--out", type=Path, help="output folder (default twinrotor-out/compare-TIME)")
+    p.add_argument("--no-plots", action="store_true", help="skip the overlay figures")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.set_defaults(handler=_compare)
+
+
+def _designs(args: argparse.Namespace) -> dict[str, ControllerDesign]:
+    designs: dict[str, ControllerDesign] = {}
+    for name in filter(None, (n.strip() for n in args.controllers.split(","))):
+        if name not in CONTROLLERS:
+            raise ConfigError(f"--controllers: unknown controller {name!r} "
+                              f"(known: {', '.join(CONTROLLERS)})")
+        designs[name] = CONTROLLERS[name]()
+    for path in args.config:
+        design = load_config(path).controller
+        designs[f"{design.name} ({path.stem})"] = design
+    if not designs:
+        raise ConfigError("no controller to compare")
+    return designs
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from twinrotor.cli import default_out
+    from twinrotor.compare import compare, default_scenarios
+    from twinrotor.output import atomic_folder
+
+    designs = _designs(args)
+    scenarios = default_scenarios()
+    if args.scenarios:
+        wanted = [s.strip() for s in args.scenarios.split(",")]
+        known = {s.name: s for s in scenarios}
+        for name in wanted:
+            if name not in known:
+                raise ConfigError(f"--scenarios: unknown scenario {name!r} "
+                                  f"(known: {', '.join(known)})")
+        scenarios = [known[n] for n in wanted]
+    out = args.out or default_out("compare")
+    if out.exists() and not args.overwrite and any(out.iterdir()):
+        raise FileExistsError(f"output folder {str(out)!r} exists and is not empty "
+                              "(use --overwrite to replace it)")
+    records: dict = {}
+    table = compare(designs, scenarios, records=records)
+    markdown = _markdown(table, scenarios)
+    with atomic_folder(out, overwrite=True) as tmp:
+        table.to_csv(tmp / "comparison.csv", index=False)
+        (tmp / "comparison.md").write_text(markdown)
+        if not args.no_plots:
+            _overlays(records, scenarios, list(designs), tmp)
+    print(markdown)
+    print(f"files written to {out}/")
+    return 0
+
+
+def _markdown(table, scenarios) -> str:
+    lines = []
+    for scen in scenarios:
+        rows = table[table.scenario == scen.name]
+        lines += [f"### {scen.name}: {scen.description}", "",
+                  "| controller | " + " | ".join(COLUMNS.values()) + " |",
+                  "|---|" + "---:|" * len(COLUMNS)]
+        for _, row in rows.iterrows():
+            cells = [_fmt(row[c]) for c in COLUMNS]
+            failed = " (failed)" if row["status"] else ""
+            lines.append(f"| {row['controller']}{failed} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _fmt(value: float) -> str:
+    if not np.isfinite(value):
+        return "–"
+    if value == 0 or 1e-2 <= abs(value) < 1e4:
+        return f"{value:.3g}"
+    return f"{value:.2e}"
+
+
+def _overlays(records, scenarios, labels, folder: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from twinrotor.simulation.layout import SIGNALS
+
+    col = {name: i for i, name in enumerate(SIGNALS)}
+    for scen in scenarios:
+        fig, ax = plt.subplots(3, 2, sharex=True, figsize=(11, 7), constrained_layout=True)
+        fig.suptitle(f"{scen.name}: {scen.description}")
+        for label in labels:
+            rec = records[(label, scen.name)]
+            t = rec[:, 0]
+            for j, axis in enumerate(("psi", "phi")):
+                ax[0, j].plot(t, rec[:, col[axis]], lw=1.1, label=label)
+                ax[1, j].plot(t, rec[:, col[axis]] - rec[:, col[f"{axis}_ref"]], lw=1.1)
+            for j, u in enumerate(("u_m", "u_t")):
+                ax[2, j].plot(t, rec[:, col[u]], lw=0.9)
+        rec = records[(labels[0], scen.name)]
+        for j, (axis, sym) in enumerate((("psi", "ψ"), ("phi", "φ"))):
+            ax[0, j].plot(rec[:, 0], rec[:, col[f"{axis}_ref"]], "k--", lw=0.9, label="ref")
+            ax[0, j].set_ylabel(f"{sym} [rad]")
+            ax[1, j].set_ylabel(f"e_{sym} [rad]")
+        ax[2, 0].set_ylabel("u_m [V]")
+        ax[2, 1].set_ylabel("u_t [V]")
+        ax[0, 0].legend(fontsize=8)
+        for a in ax.flat:
+            a.grid(True, alpha=0.3)
+        ax[2, 0].set_xlabel("t [s]")
+        ax[2, 1].set_xlabel("t [s]")
+        fig.savefig(folder / f"compare_{scen.name}.png", dpi=100)
+        plt.close(fig)
