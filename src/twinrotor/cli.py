@@ -36,6 +36,8 @@ def _add_simulate(sub) -> None:
     p.add_argument("--dt", type=float, help="controller period in s (default 0.001)")
     p.add_argument("--preset", choices=sorted(PRESETS), help="plant parameter preset")
     p.add_argument("--out", type=Path, help="output folder (default twinrotor-out/simulate-TIME)")
+    p.add_argument("--every", type=int, default=1, metavar="N",
+                   help="keep every N-th controller sample in the files (default 1: all)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--pdf", action="store_true", help="also write the figures as PDF")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -51,7 +53,7 @@ def _simulate(args: argparse.Namespace) -> int:
     if out.exists() and not args.overwrite and any(out.iterdir()):
         raise FileExistsError(f"output folder {str(out)!r} exists and is not empty "
                               "(use --overwrite to replace it)")
-    result = simulate(cfg)
+    result = simulate(cfg, record_every=args.every)
     with atomic_folder(out, overwrite=True) as tmp:
         write_result(result, tmp)
         if not args.no_plots:
@@ -68,7 +70,8 @@ def _summary(result) -> str:
     cfg = result.config
     rows = [
         f"twinrotor simulate: {cfg.duration:g} s at dt = {cfg.dt:g} s "
-        f"({cfg.n_steps} steps) in {result.wall_time:.3f} s wall, preset {cfg.preset!r}, "
+        f"({cfg.n_steps} steps) in {result.wall_time:.3f} s "
+        f"(+ {result.jit_time:.2f} s loading compiled kernels), preset {cfg.preset!r}, "
         f"controller {cfg.controller.name!r}",
         f"{'':12}{'RMS':>11}{'max':>11}{f'RMS t>={cfg.options.settle_time:g}s':>14}"
         f"{f'max t>={cfg.options.settle_time:g}s':>14}{'settle [s]':>12}",

@@ -60,6 +60,7 @@ def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("c
         "run": {
             "duration_s": cfg.duration, "dt_s": cfg.dt, "substeps": cfg.substeps,
             "steps": cfg.n_steps, "wall_time_s": result.wall_time,
+            "jit_time_s": result.jit_time,
             "final_state": dict(zip(frame.columns[1:7], result.final_state.tolist(), strict=True)),
         },
     }  # fmt: skip

@@ -39,6 +39,7 @@ class Result:
     metrics: dict[str, float]
     final_state: np.ndarray
     wall_time: float
+    jit_time: float = 0.0
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -101,16 +102,22 @@ def simulate(
     record = np.empty((n // record_every + 1, L.N_SIGNALS))
     metrics = np.empty(L.N_METRICS)
     x = np.array(cfg.initial_state, dtype=np.float64)
-    start = time.perf_counter()
-    status, step = run_kernel(
-        x, cfg.params.to_vector(), cfg.controller.kind, cfg.controller.gains_vector(),
+    args = (
+        cfg.params.to_vector(), cfg.controller.kind, cfg.controller.gains_vector(),
         cfg.controller.params_vector(), cfg.controller.initial_state(), cfg.reference.kind,
-        cfg.reference.to_vector(), cfg.dt, n, cfg.substeps, record_every,
-        cfg.options.to_vector(), record, metrics,
+        cfg.reference.to_vector(), cfg.dt,
     )  # fmt: skip
+    start = time.perf_counter()
+    run_kernel(x.copy(), *args, 0, cfg.substeps, 0, cfg.options.to_vector(), record,
+               np.empty(L.N_METRICS))  # zero steps: only compiles or loads the kernel
+    jit = time.perf_counter() - start
+    start = time.perf_counter()
+    status, step = run_kernel(x, *args, n, cfg.substeps, record_every, cfg.options.to_vector(),
+                              record, metrics)
     wall = time.perf_counter() - start
     _raise_on_status(status, step, cfg.dt, x)
-    return Result(cfg, record, dict(zip(L.METRICS, metrics.tolist(), strict=True)), x, wall)
+    metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
+    return Result(cfg, record, metric_values, x, wall, jit)
 
 
 def _raise_on_status(status: int, step: int, dt: float, x: np.ndarray) -> None:
