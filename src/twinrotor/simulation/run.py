@@ -102,17 +102,17 @@ def simulate(
     record = np.empty((n // record_every + 1, L.N_SIGNALS))
     metrics = np.empty(L.N_METRICS)
     x = np.array(cfg.initial_state, dtype=np.float64)
-    args = (
-        cfg.params.to_vector(), cfg.controller.kind, cfg.controller.gains_vector(),
-        cfg.controller.params_vector(), cfg.controller.initial_state(), cfg.reference.kind,
-        cfg.reference.to_vector(), cfg.dt,
-    )  # fmt: skip
-    start = time.perf_counter()
-    run_kernel(x.copy(), *args, 0, cfg.substeps, 0, cfg.options.to_vector(), record,
-               np.empty(L.N_METRICS))  # zero steps: only compiles or loads the kernel
+    ctrl = cfg.controller
+    p, kind, gains = cfg.params.to_vector(), ctrl.kind, ctrl.gains_vector()
+    p_ctrl = ctrl.params_vector()
+    ref_kind, ref, opts = cfg.reference.kind, cfg.reference.to_vector(), cfg.options.to_vector()
+    start = time.perf_counter()  # one step on copies: compiles or loads the kernel
+    run_kernel(x.copy(), p, kind, gains, p_ctrl, ctrl.initial_state(), ref_kind, ref,
+               cfg.dt, 1, cfg.substeps, 0, opts, record, np.empty(L.N_METRICS))
     jit = time.perf_counter() - start
     start = time.perf_counter()
-    status, step = run_kernel(x, *args, n, cfg.substeps, record_every, cfg.options.to_vector(),
+    status, step = run_kernel(x, p, kind, gains, p_ctrl, ctrl.initial_state(),
+                              ref_kind, ref, cfg.dt, n, cfg.substeps, record_every, opts,
                               record, metrics)
     wall = time.perf_counter() - start
     _raise_on_status(status, step, cfg.dt, x)
