@@ -42,7 +42,7 @@ _AXIS = 2 + 3 * MAX_SINES  # offset, count, then (amplitude, frequency, phase) t
 VECTOR_SIZE = 2 * _AXIS
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _multisine_axis(t: float, v, base: int) -> tuple[float, float, float]:
     q, dq, ddq = v[base], 0.0, 0.0
     for i in range(int(v[base + 1])):
@@ -56,7 +56,7 @@ def _multisine_axis(t: float, v, base: int) -> tuple[float, float, float]:
     return q, dq, ddq
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _step_axis(t: float, v, base: int) -> tuple[float, float, float]:
     start, end, t0, rise = v[base], v[base + 1], v[base + 2], v[base + 3]
     tau = (t - t0) / rise
@@ -71,7 +71,7 @@ def _step_axis(t: float, v, base: int) -> tuple[float, float, float]:
     return start + span * s, span * ds, span * dds
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reference_kernel(kind: int, t: float, v, out) -> None:
     """Write [q*, dq*, ddq*] at time t (s) for the packed reference ``v`` into ``out``."""
     if kind == MULTISINE:

@@ -46,7 +46,7 @@ COS_PSI_MIN = 1e-6
 KP_E_M, KP_E_T, KD_M_PSI, KD_M_PHI, KP_M_PSI, KP_M_PHI = range(6)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra: float):
     """M(q) gamma_m + D(q, q_dot) (right side of Eq. 61) and gamma_m (Eq. 62).
 
@@ -72,7 +72,7 @@ def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra:
     return m11 * g_psi + m12 * g_phi + d_psi, m12 * g_psi + m22 * g_phi + d_phi, g_psi, g_phi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve_rotor_thrusts(psi: float, w_psi: float, w_phi: float, w_m: float, w_t: float, p):
     """Omega = E^-1 w with direction-consistent coefficients (Eq. 61, erratum 5).
 
@@ -96,13 +96,13 @@ def solve_rotor_thrusts(psi: float, w_psi: float, w_phi: float, w_m: float, w_t:
     return (e22 * w_psi - e12 * w_phi) / det, (e11 * w_phi - e21 * w_psi) / det, STATUS_OK
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def signed_sqrt(v: float) -> float:
     """omega* = sgn(Omega) sqrt|Omega| (Eq. 64)."""
     return math.copysign(math.sqrt(abs(v)), v)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inner_loop(w_m: float, w_t: float, w_m_ref: float, w_t_ref: float, gains, p,
                ff_m: float, ff_t: float):
     """u = N^-1 [gamma_e - Gamma(omega)], gamma_e = -K_P^e (omega - omega*) + ff (Eqs. 55-56).
@@ -115,7 +115,7 @@ def inner_loop(w_m: float, w_t: float, w_m_ref: float, w_t_ref: float, gains, p,
     return (ge_m - g_m) / p[P.n_m], (ge_t - g_t) / p[P.n_t]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def cascade_law(x, ref, gains, p, diag):
     """The paper's controller, Eqs. 55-64: voltages (u_m, u_t, status) before saturation.
 

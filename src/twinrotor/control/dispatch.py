@@ -25,7 +25,7 @@ STATE_SIZE = 8  # length of cstate every kind receives
 DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, diag):
     """Voltages (u_m, u_t, status) for measured state x and reference sample ref at time t.
 

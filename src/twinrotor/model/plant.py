@@ -38,7 +38,7 @@ from twinrotor.model.mechanical import (
 )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def saturate(u: float, u_max: float) -> float:
     """Clip a voltage to [-u_max, u_max]."""
     if u > u_max:
@@ -48,7 +48,7 @@ def saturate(u: float, u_max: float) -> float:
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plant_rhs(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, out) -> None:
     """Write dx/dt into ``out`` (length 6) for state ``x`` and raw voltages (saturated here)."""
     psi, phi, dpsi, dphi, w_m, w_t = x[0], x[1], x[2], x[3], x[4], x[5]
@@ -99,12 +99,12 @@ def plant_rhs(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, out)
     out[5] = dw_t
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pushes_into_stop(angle: float, accel: float, lower: float, upper: float) -> bool:
     return (angle >= upper and accel > 0.0) or (angle <= lower and accel < 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def apply_stops(x, p) -> None:
     """Perfectly inelastic impact: put an axis past a stop back on it, remove its velocity.
 
@@ -127,7 +127,7 @@ def apply_stops(x, p) -> None:
         x[3] = max(x[3], 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk4_step(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float, work) -> None:
     """One classic RK4 step of length h (s) in place on x, then the stop impacts.
 

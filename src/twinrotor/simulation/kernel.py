@@ -43,14 +43,14 @@ from twinrotor.simulation.layout import (
 )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _quantize(value: float, resolution: float) -> float:
     if resolution > 0.0:
         return resolution * math.floor(value / resolution + 0.5)
     return value
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _measure(x, opts, noisy: bool, xm) -> None:
     for i in range(6):
         xm[i] = x[i]
@@ -63,7 +63,7 @@ def _measure(x, opts, noisy: bool, xm) -> None:
     xm[1] = _quantize(xm[1], opts[OPT_QUANT_PHI])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _accumulate(acc, k: int, t: float, x, ref, u_m: float, u_t: float, u_max: float,
                 settle: float, band: float) -> None:
     # acc layout per axis a (base 8a): sum e^2, max|e|, sum e^2 settled, n settled,
@@ -93,7 +93,7 @@ def _accumulate(acc, k: int, t: float, x, ref, u_m: float, u_t: float, u_max: fl
             acc[b + 2] += 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _finish_metrics(acc, n_samples: int, dt: float, metrics) -> None:
     for a in range(2):
         b = 8 * a
@@ -120,7 +120,7 @@ def _finish_metrics(acc, n_samples: int, dt: float, metrics) -> None:
         metrics[b + 3] = acc[b + 1] * dt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_kernel(x, p, ctrl_kind, gains, p_ctrl, cstate, ref_kind, ref_vec, dt, n_steps,
                substeps, record_every, opts, record, metrics):
     """Simulate one run in place on state ``x`` (final state on return).
@@ -194,7 +194,7 @@ def run_kernel(x, p, ctrl_kind, gains, p_ctrl, cstate, ref_kind, ref_vec, dt, n_
     return 0, n_steps
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def run_batch_kernel(x0, p, ctrl_kind, gains, p_ctrl, cstate0, ref_kind, ref_vec, dt,
                      n_steps, substeps, record_every, opts, record, metrics, x_final, status):
     """``run_kernel`` for each row of the 2-D inputs, in parallel over runs."""
