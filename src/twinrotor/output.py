@@ -2,7 +2,8 @@
 
 Parquet is the binary format: columnar and typed, it keeps float64 exactly, compresses
 well and opens directly in pandas, polars, R (arrow), Julia and MATLAB without a schema
-of our own; it needs only pyarrow, which pandas already uses.
+of our own. Both files are written by pyarrow (the CSV with the shortest decimal form
+that reads back to the same float64, so it is exact too).
 
 Folders are written atomically: everything goes into a hidden sibling folder that is
 renamed into place at the end, so an error never leaves a half-written output folder.
@@ -18,6 +19,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from twinrotor.simulation.layout import SIGNALS
 from twinrotor.simulation.run import Result
 
 __all__ = ["atomic_folder", "write_result"]
@@ -44,15 +46,21 @@ def atomic_folder(out: Path, *, overwrite: bool = False) -> Iterator[Path]:
 def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("csv", "parquet")
                  ) -> list[Path]:
     """Write trajectory, metrics and resolved config of ``result`` into ``folder``."""
+    import pyarrow as pa
+    import pyarrow.csv
+    import pyarrow.parquet
+
     folder = Path(folder)
     written = []
-    frame = result.to_dataframe()
+    table = pa.table({name: result.record[:, i] for i, name in enumerate(SIGNALS)})
     if "csv" in formats:
         written.append(folder / "trajectory.csv")
-        frame.to_csv(written[-1], index=False, float_format="%.10g")
+        with written[-1].open("wb") as fh:  # plain header, then the values as pyarrow writes them
+            fh.write((",".join(SIGNALS) + "\n").encode())
+            pyarrow.csv.write_csv(table, fh, pyarrow.csv.WriteOptions(include_header=False))
     if "parquet" in formats:
         written.append(folder / "trajectory.parquet")
-        frame.to_parquet(written[-1], index=False)
+        pyarrow.parquet.write_table(table, written[-1])
     written.append(folder / "metrics.json")
     cfg = result.config
     payload = {
@@ -61,7 +69,7 @@ def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("c
             "duration_s": cfg.duration, "dt_s": cfg.dt, "substeps": cfg.substeps,
             "steps": cfg.n_steps, "wall_time_s": result.wall_time,
             "jit_time_s": result.jit_time,
-            "final_state": dict(zip(frame.columns[1:7], result.final_state.tolist(), strict=True)),
+            "final_state": dict(zip(SIGNALS[1:7], result.final_state.tolist(), strict=True)),
         },
     }  # fmt: skip
     written[-1].write_text(json.dumps(payload, indent=2, allow_nan=True) + "\n")
