@@ -71,7 +71,7 @@ def _summary(result) -> str:
     rows = [
         f"twinrotor simulate: {cfg.duration:g} s at dt = {cfg.dt:g} s "
         f"({cfg.n_steps} steps) in {result.wall_time:.3f} s "
-        f"(+ {result.jit_time:.2f} s loading compiled kernels), preset {cfg.preset!r}, "
+        f"(+ {result.jit_time:.2f} s compiling or loading the kernels), preset {cfg.preset!r}, "
         f"controller {cfg.controller.name!r}",
         f"{'':12}{'RMS':>11}{'max':>11}{f'RMS t>={cfg.options.settle_time:g}s':>14}"
         f"{f'max t>={cfg.options.settle_time:g}s':>14}{'settle [s]':>12}",
