@@ -1,0 +1,77 @@
+"""``twinrotor montecarlo``: a robustness study from the command line (thin: parse, call
+:func:`twinrotor.montecarlo.run_montecarlo`, print the summary).
+
+Wired into ``twinrotor.cli.COMMANDS`` through :func:`add_parser`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_parser", "montecarlo"]
+
+INTERRUPTED = 130
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Add the ``montecarlo`` subcommand to an argparse subparsers object."""
+    p = sub.add_parser(
+        "montecarlo",
+        help="Monte Carlo robustness study: parameter error, initial state, noise, sampling",
+        description="Run N closed loops with perturbed plant parameters (the controller "
+        "keeps the nominal model) and initial states, optionally with the config's sensor "
+        "noise, quantization, controller period, delay and disturbances; writes "
+        "runs.parquet, summary.json, envelope.parquet and figures into --out. Settings "
+        "not given here come from the config's [montecarlo] table.",
+    )
+    p.add_argument("--config", type=Path,
+                   help="study TOML: a simulation config with an optional [montecarlo] table")
+    p.add_argument("--runs", type=int, help="number of runs (or [montecarlo] runs)")
+    p.add_argument("--seed", type=int, help="master seed of every draw (default 0)")
+    p.add_argument("--uncertainty", type=float,
+                   help="relative spread of every physical parameter (default 0.1 = ±10 %%)")
+    p.add_argument("--distribution", choices=("uniform", "normal"),
+                   help="parameter error distribution (default uniform; normal: spread = std)")
+    p.add_argument("--initial-spread", type=float,
+                   help="uniform ± spread of the initial psi and phi, rad (default 0)")
+    p.add_argument("--band", type=float, help="tolerance band, rad (default 0.01)")
+    p.add_argument("--after", type=float,
+                   help="time from which the error must stay in the band, s (default 20)")
+    p.add_argument("--duration", type=float, help="simulated time per run, s")
+    p.add_argument("--out", type=Path,
+                   help="output folder (default twinrotor-out/montecarlo-TIME)")
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 "
+                   "(needs twinrotor[dask]); default: this machine")
+    p.add_argument("--chunk-size", type=int, help="runs per chunk (default: about 40 chunks)")
+    p.add_argument("--threads", type=int, help="numba threads on this machine")
+    p.add_argument("--csv", action="store_true", help="also write runs.csv")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out folder")
+    p.set_defaults(handler=montecarlo)
+    return p
+
+
+def montecarlo(args: argparse.Namespace) -> int:
+    """Handler of ``twinrotor montecarlo``; returns the exit code (130 on Ctrl-C)."""
+    from twinrotor.montecarlo import MonteCarloInterrupted, run_montecarlo
+
+    out = args.out or Path("twinrotor-out") / f"montecarlo-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        result = run_montecarlo(
+            args.config, runs=args.runs, seed=args.seed, uncertainty=args.uncertainty,
+            distribution=args.distribution, initial_spread=args.initial_spread,
+            band=args.band, after=args.after, duration=args.duration,
+            scheduler=args.scheduler, chunk_size=args.chunk_size, threads=args.threads,
+            progress=not args.no_progress, out_dir=out, csv=args.csv,
+            plots=not args.no_plots, overwrite=args.overwrite,
+        )  # fmt: skip
+    except MonteCarloInterrupted as exc:
+        print(f"twinrotor: {exc}", file=sys.stderr)
+        return INTERRUPTED
+    print(result)
+    print(f"files written to {out}/")
+    return 0

@@ -1,0 +1,317 @@
+"""Robustness studies: Monte Carlo over parameter error, initial state, noise and sampling.
+
+:func:`run_montecarlo` draws N plant parameter sets (every physical parameter of Tables
+1-5 scaled by 1 + s xi, see :mod:`twinrotor.sampling`) and N initial states once, up
+front, from ``numpy.random.default_rng(seed)``; gives each run a noise seed spawned from
+the same seed; runs them chunk by chunk through the compiled batch
+(:func:`twinrotor.simulation.batch.simulate_batch`) on this machine, or on a Dask
+cluster with ``scheduler=``; and answers with a per-run table, a summary (fraction of
+runs whose errors enter and stay within ``band`` from ``after`` on, quantiles, worst
+case) and the envelope of e_psi and e_phi over time. The controller always keeps the
+config's nominal model: only the simulated plant is perturbed.
+
+Measurement noise, encoder quantization, a controller period longer than the plant step
+(``[simulation] dt`` and ``substeps``), an input delay and disturbance torques come from
+the base config's ``[sensors]``, ``[actuators]``, ``[disturbance]`` and ``[simulation]``
+tables; the study's own settings from its ``[montecarlo]`` table (see
+:mod:`twinrotor.montecarlo.settings`).
+
+With ``out_dir``, each finished chunk's rows are written at once to
+``out_dir/chunks/part-XXXX.parquet``; Ctrl-C raises :class:`MonteCarloInterrupted`
+(a KeyboardInterrupt) naming them. A finished study leaves ``runs.parquet`` (and
+``runs.csv`` with ``csv=True``), ``summary.json``, ``summary.txt``, ``envelope.parquet``,
+``config.toml`` (base config plus ``[montecarlo]``: reruns the study),
+``mc_envelope.png`` and ``mc_histograms.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twinrotor.config import ConfigError, SimulationConfig
+from twinrotor.simulation.run import resolve_config
+
+from . import engine
+from .engine import SchedulerError
+from .report import (
+    chunk_table,
+    envelope,
+    format_summary,
+    plot_envelope,
+    plot_histograms,
+    summarize,
+)
+from .report import describe as describe_settings
+from .settings import MonteCarloSettings, load_study, resolve_settings
+
+__all__ = [
+    "MonteCarloInterrupted",
+    "MonteCarloResult",
+    "MonteCarloSettings",
+    "SchedulerError",
+    "load_study",
+    "run_montecarlo",
+]
+
+
+class MonteCarloInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a study; ``parts`` are the chunk files already on disk."""
+
+    def __init__(self, done: int, runs: int, parts: list[Path], chunk_dir: Path | None):
+        self.done, self.runs, self.parts, self.chunk_dir = done, runs, parts, chunk_dir
+        if chunk_dir is None:
+            where = "nothing was written (no output folder given)"
+        elif parts:
+            where = (f"their rows are on disk in {len(parts)} chunk file(s) "
+                     f"{chunk_dir}/part-*.parquet")
+        else:
+            where = f"no chunk had finished; {chunk_dir}/ holds no results"
+        super().__init__(f"Monte Carlo interrupted after {done} of {runs} runs; {where}")
+
+
+@dataclass
+class MonteCarloResult:
+    """A finished study.
+
+    ``table`` has one row per run (drawn parameters, initial state, metrics; see
+    :func:`twinrotor.montecarlo.report.chunk_table`), ``summary`` the answer,
+    ``t`` (rows,) the envelope's sample times, ``errors`` (N, rows, 2) float32 the
+    decimated e_psi, e_phi = q - q* of every run (NaN after a failure) and
+    ``envelope`` its quantiles by name.
+    """
+
+    config: SimulationConfig
+    settings: MonteCarloSettings
+    table: Any  # pandas.DataFrame
+    summary: dict[str, Any]
+    t: np.ndarray
+    errors: np.ndarray
+    envelope: dict[str, np.ndarray]
+    wall_time: float
+    backend: str
+    out_dir: Path | None = None
+
+    def envelope_frame(self):  # -> pandas.DataFrame
+        """The envelope as a table: ``t`` then the quantile columns."""
+        import pandas as pd
+
+        return pd.DataFrame({"t": self.t, **self.envelope})
+
+    def __str__(self) -> str:
+        return format_summary(self.summary)
+
+
+def _study(config: Any) -> tuple[SimulationConfig | dict | None, dict[str, Any]]:
+    """(base config, raw [montecarlo] table) from whatever ``config`` is."""
+    if isinstance(config, str | Path):
+        return load_study(config)
+    if isinstance(config, Mapping):
+        data = dict(config)
+        table = data.pop("montecarlo", {})
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"[montecarlo] must be a table, got {table!r}")
+        return data, dict(table)
+    return config, {}
+
+
+def _prepare_out(out_dir: Path, overwrite: bool) -> Path:
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()):
+        if not overwrite:
+            raise FileExistsError(f"output folder {str(out_dir)!r} exists and is not empty "
+                                  "(use --overwrite to replace it)")
+        shutil.rmtree(out_dir)
+    chunk_dir = out_dir / "chunks"
+    chunk_dir.mkdir(parents=True, exist_ok=True)
+    return chunk_dir
+
+
+def _write_atomic(frame, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        frame.to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def run_montecarlo(
+    config: SimulationConfig | str | Path | dict[str, Any] | None = None,
+    *,
+    runs: int | None = None,
+    seed: int | None = None,
+    uncertainty: float | None = None,
+    distribution: str | None = None,
+    per_parameter: Mapping[str, float] | None = None,
+    initial_spread: float | Mapping[str, float] | None = None,
+    band: float | None = None,
+    after: float | None = None,
+    duration: float | None = None,
+    scheduler: Any = None,
+    chunk_size: int | None = None,
+    threads: int | None = None,
+    envelope_points: int | None = None,
+    progress: bool | Callable[[int], None] = True,
+    out_dir: str | Path | None = None,
+    csv: bool = False,
+    plots: bool = True,
+    overwrite: bool = False,
+) -> MonteCarloResult:
+    """Run a Monte Carlo robustness study of ``config``'s closed loop.
+
+    Parameters
+    ----------
+    config
+        The base run: a SimulationConfig, a study TOML file (a simulation config with an
+        optional ``[montecarlo]`` table), a dict of tables, or None (the paper's scenario).
+    runs, seed, uncertainty, distribution, per_parameter, initial_spread, band, after
+        Study settings; None takes the ``[montecarlo]`` entry, else the default: seed 0,
+        uncertainty 0.1 (relative spread of every physical parameter), distribution
+        ``"uniform"`` (or ``"normal"``, uncertainty = relative std), per_parameter
+        ``{name: spread}`` overriding it by name, initial_spread 0 (a number: uniform
+        +- rad on psi and phi, or ``{state: spread}``), band 0.01 rad, after 20 s.
+    duration
+        Simulated seconds per run (default: the config's).
+    scheduler
+        A Dask scheduler address (``"tcp://host:8786"``), a ``Client`` or a cluster
+        object; None (and no ``[montecarlo] scheduler``) runs on this machine.
+    chunk_size, threads, envelope_points
+        Runs per chunk (default about 40 chunks), numba threads on this machine, and
+        samples per run kept for the envelope (default 600).
+    progress
+        True: a tqdm bar on stderr; a callable: called with the number of finished runs
+        after each chunk; False: silent.
+    out_dir, csv, plots, overwrite
+        Where to write the results (see the module docstring); also CSV; figures;
+        replace a non-empty ``out_dir``.
+
+    Raises
+    ------
+    ValueError
+        Bad settings (runs < 1, a negative spread, ...), naming the offender.
+    SchedulerError
+        The scheduler cannot be reached within 3 s, or Dask is not installed.
+    MonteCarloInterrupted
+        Ctrl-C; the finished chunks are in ``out_dir/chunks``.
+    """
+    base, table = _study(config)
+    cfg = resolve_config(base, duration=duration)
+    settings = resolve_settings(
+        table, runs=runs, seed=seed, uncertainty=uncertainty, distribution=distribution,
+        uncertainty_per_parameter=per_parameter, initial_spread=initial_spread, band=band,
+        after=after, chunk_size=chunk_size, envelope_points=envelope_points,
+        scheduler=scheduler if isinstance(scheduler, str) else None,
+    )  # fmt: skip
+    if settings.after >= cfg.duration:
+        raise ValueError(f"after = {settings.after:g} s must be shorter than the duration "
+                         f"({cfg.duration:g} s)")
+    client, owned = None, False
+    target = scheduler if scheduler is not None and not isinstance(scheduler, str) else (
+        settings.scheduler)
+    if target is not None:  # connect before anything is written or drawn
+        client, owned = engine.connect(target)
+    try:
+        return _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite)
+    finally:
+        if owned:
+            client.close()
+
+
+def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite
+         ) -> MonteCarloResult:
+    import numba
+    import pandas as pd
+    import tomli_w
+    from tqdm import tqdm
+
+    n = settings.runs
+    chunk_dir = _prepare_out(out_dir, overwrite) if out_dir is not None else None
+    if chunk_dir is not None:
+        study = cfg.to_dict() | {"montecarlo": settings.to_table()}
+        (chunk_dir.parent / "config.toml").write_text(tomli_w.dumps(study))
+    draws = engine.draw(cfg, settings)
+    every = engine.record_every(cfg, settings.envelope_points)
+    if client is None:
+        workers = threads or numba.get_num_threads()
+        backend = f"local, {workers} thread{'s' * (workers > 1)}"
+    else:
+        workers = engine.n_worker_threads(client)
+        backend = f"dask {client.scheduler.address}, {workers} worker threads"
+    chunk = settings.chunk_size or engine.default_chunk(n, workers, local=client is None)
+    bounds = engine.chunk_bounds(n, chunk)
+    rows = cfg.n_steps // every + 1
+    errors = np.full((n, rows, 2), np.nan, np.float32)
+    frames: dict[int, Any] = {}
+    parts: list[Path] = []
+    done = 0
+    bar = tqdm(total=n, unit="run", desc="montecarlo", file=sys.stderr,
+               disable=progress is not True, dynamic_ncols=True)
+    start = time.perf_counter()
+    chunks = (engine.iter_local(cfg, draws, bounds, every, threads) if client is None
+              else engine.iter_dask(client, cfg, draws, bounds, every))
+    try:
+        for i, out in chunks:
+            lo, hi = bounds[i]
+            frames[i] = chunk_table(cfg, settings, draws, lo, out)
+            errors[lo:hi] = out.errors
+            if chunk_dir is not None:
+                _write_atomic(frames[i], chunk_dir / f"part-{i:04d}.parquet")
+                parts.append(chunk_dir / f"part-{i:04d}.parquet")
+            done += hi - lo
+            bar.update(hi - lo)
+            if callable(progress):
+                progress(done)
+    except KeyboardInterrupt:
+        raise MonteCarloInterrupted(done, n, sorted(parts), chunk_dir) from None
+    finally:
+        chunks.close()
+        bar.close()
+    wall = time.perf_counter() - start
+    table = pd.concat([frames[i] for i in range(len(bounds))], ignore_index=True)
+    summary = summarize(table, cfg, settings, {
+        "wall_time_s": wall, "backend": backend, "chunk_size": chunk, "chunks": len(bounds),
+        "envelope_dt_s": every * cfg.dt,
+    })  # fmt: skip
+    t = np.arange(rows) * every * cfg.dt
+    result = MonteCarloResult(cfg, settings, table, summary, t, errors, envelope(errors),
+                              wall, backend, None if out_dir is None else Path(out_dir))
+    if chunk_dir is not None:
+        write_outputs(result, chunk_dir.parent, csv=csv, plots=plots)
+        shutil.rmtree(chunk_dir)
+    return result
+
+
+def write_outputs(result: MonteCarloResult, folder: Path, *, csv: bool = False,
+                  plots: bool = True) -> list[Path]:
+    """Write the table, summary, envelope and figures of ``result`` into ``folder``."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = [folder / "runs.parquet"]
+    _write_atomic(result.table, written[-1])
+    if csv:
+        written.append(folder / "runs.csv")
+        result.table.to_csv(written[-1], index=False, float_format="%.10g")
+    written.append(folder / "summary.json")
+    written[-1].write_text(json.dumps(result.summary, indent=2) + "\n")
+    written.append(folder / "summary.txt")
+    written[-1].write_text(format_summary(result.summary) + "\n")
+    written.append(folder / "envelope.parquet")
+    _write_atomic(result.envelope_frame(), written[-1])
+    if plots:
+        title = (f"{result.settings.runs} runs, parameter error "
+                 f"{describe_settings(result.settings)}")
+        written.append(plot_envelope(result.t, result.envelope, result.settings,
+                                     folder / "mc_envelope.png", title))
+        written.append(plot_histograms(result.table, result.settings,
+                                       folder / "mc_histograms.png", title))
+    return written

@@ -1,0 +1,219 @@
+"""Monte Carlo studies: determinism across backends, the zero-spread limit, Ctrl-C, errors."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import twinrotor
+from twinrotor import cli
+from twinrotor.cli_montecarlo import INTERRUPTED, add_parser
+from twinrotor.config import ConfigError, from_dict
+from twinrotor.montecarlo import (
+    MonteCarloInterrupted,
+    SchedulerError,
+    engine,
+    load_study,
+    run_montecarlo,
+)
+from twinrotor.montecarlo.settings import resolve_settings
+from twinrotor.sampling import PERTURBED_NAMES
+from twinrotor.simulation.layout import METRICS
+
+DURATION = 5.0
+AFTER = 3.0
+NOISY = {
+    "simulation": {"duration": DURATION},
+    "sensors": {"noise_psi": 1e-3, "noise_phi": 1e-3, "noise_omega": 1.0,
+                "resolution_psi": 2 * np.pi / 4096, "resolution_phi": 2 * np.pi / 4096},
+}  # fmt: skip
+STUDY = """\
+[simulation]
+duration = 5.0
+[sensors]
+noise_psi = 1e-3
+[montecarlo]
+runs = 4
+seed = 3
+uncertainty = 0.05
+after = 3.0
+initial_spread = { psi = 0.1, phi = 0.2 }
+[montecarlo.uncertainty_per_parameter]
+k_um = 0.2
+"""
+
+
+def _run(**kwargs):
+    kwargs = {"runs": 6, "seed": 11, "uncertainty": 0.1, "initial_spread": 0.2,
+              "after": AFTER, "progress": False} | kwargs  # fmt: skip
+    return run_montecarlo(kwargs.pop("config", NOISY), **kwargs)
+
+
+def _main(argv, monkeypatch) -> int:
+    """``twinrotor ARGV`` with the montecarlo subcommand wired in (if it is not yet)."""
+    if hasattr(cli, "_commands"):
+        base = cli._commands()
+        if add_parser not in base:
+            monkeypatch.setattr(cli, "_commands", lambda: [*base, add_parser])
+    elif add_parser not in cli.COMMANDS:
+        monkeypatch.setattr(cli, "COMMANDS", [*cli.COMMANDS, add_parser])
+    return cli.main(argv)
+
+
+def test_same_seed_same_table_local_and_dask():
+    distributed = pytest.importorskip("dask.distributed")
+    local = _run(chunk_size=4)
+    # per-run noise seeds are distinct, parameters are drawn, the table holds both
+    assert local.table["noise_seed"].nunique() == 6
+    assert (local.table["k_um"] != twinrotor.Parameters().k_um).all()
+    assert list(local.table.columns[2:2 + len(PERTURBED_NAMES)]) == list(PERTURBED_NAMES)
+    every = engine.record_every(local.config, 600)
+    assert local.errors.shape == (6, local.config.n_steps // every + 1, 2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0") as cluster:
+        remote = _run(scheduler=cluster, chunk_size=2)
+    assert remote.backend.startswith("dask")
+    pd.testing.assert_frame_equal(local.table, remote.table, check_exact=True)
+    np.testing.assert_array_equal(local.errors, remote.errors)
+    # and the chunking changes nothing locally either
+    pd.testing.assert_frame_equal(local.table, _run(chunk_size=5).table, check_exact=True)
+
+
+def test_zero_spread_runs_equal_the_nominal_simulation():
+    cfg = from_dict({"simulation": {"duration": DURATION, "settle_time": AFTER, "band": 0.02}})
+    mc = run_montecarlo(cfg, runs=3, uncertainty=0.0, initial_spread=0.0, after=AFTER,
+                        band=0.02, progress=False)
+    nominal = twinrotor.simulate(cfg)
+    for _, row in mc.table.iterrows():
+        assert row["status"] == 0
+        for name in METRICS:
+            a, b = row[name], nominal.metrics[name]
+            assert a == b or (np.isnan(a) and np.isnan(b)), name
+    assert mc.table["in_band"].nunique() == 1
+    e_psi = nominal["psi"] - nominal["psi_ref"]
+    every = engine.record_every(cfg, 600)
+    np.testing.assert_array_equal(mc.errors[1, :, 0], e_psi[::every].astype(np.float32))
+    assert mc.summary["fraction_in_band"] in (0.0, 1.0)
+
+
+def test_interrupt_leaves_finished_chunks(tmp_path):
+    out = tmp_path / "mc"
+
+    def stop(done: int) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(MonteCarloInterrupted) as info:
+        _run(runs=4, chunk_size=2, out_dir=out, progress=stop)
+    assert isinstance(info.value, KeyboardInterrupt)
+    assert "after 2 of 4 runs" in str(info.value) and "part-*.parquet" in str(info.value)
+    part = pd.read_parquet(out / "chunks" / "part-0000.parquet")
+    assert list(part["run"]) == [0, 1]
+    assert not (out / "chunks" / "part-0001.parquet").exists()
+    assert (out / "config.toml").exists() and not (out / "runs.parquet").exists()
+
+
+def test_cli_interrupt_during_a_chunk(tmp_path, monkeypatch, capsys):
+    calls = []
+    real = engine.run_chunk
+
+    def run_chunk(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # Ctrl-C while the second chunk runs
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(engine, "run_chunk", run_chunk)
+    out = tmp_path / "mc"
+    code = _main(["montecarlo", "--runs", "4", "--chunk-size", "2", "--duration", "5",
+                  "--after", "3", "--out", str(out), "--no-progress"], monkeypatch)
+    assert code == INTERRUPTED
+    err = capsys.readouterr().err
+    assert "interrupted after 2 of 4 runs" in err and str(out / "chunks") in err
+    assert len(pd.read_parquet(out / "chunks" / "part-0000.parquet")) == 2
+
+
+def test_cli_study_file_and_outputs(tmp_path, monkeypatch, capsys):
+    study = tmp_path / "study.toml"
+    study.write_text(STUDY)
+    out = tmp_path / "out"
+    code = _main(["montecarlo", "--config", str(study), "--out", str(out), "--csv",
+                  "--no-progress"], monkeypatch)
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "4 runs of 5 s" in printed and "±5 % uniform" in printed
+    for name in ("runs.parquet", "runs.csv", "summary.json", "summary.txt", "envelope.parquet",
+                 "config.toml", "mc_envelope.png", "mc_histograms.png"):
+        assert (out / name).exists(), name
+    assert not (out / "chunks").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == 4 and summary["settings"]["seed"] == 3
+    assert set(summary["quantiles"]["e_max_after"]) == {"q05", "median", "q95", "max"}
+    table = pd.read_parquet(out / "runs.parquet")
+    k = table["k_um"] / twinrotor.Parameters().k_um - 1
+    assert (k.abs() < 0.2).all() and (k.abs() > 0.05).any()  # the per-parameter spread
+    assert (table["x0_psi"].abs() <= 0.1).all() and (table["x0_dpsi"] == 0).all()
+    # the written config.toml repeats the study
+    cfg, table_mc = load_study(out / "config.toml")
+    again = run_montecarlo(out / "config.toml", progress=False)
+    pd.testing.assert_frame_equal(again.table, table, check_exact=True)
+    assert resolve_settings(table_mc).seed == 3 and cfg.options.noise_psi == 1e-3
+    # a non-empty --out is refused
+    assert _main(["montecarlo", "--config", str(study), "--out", str(out)], monkeypatch) == 2
+    assert "exists and is not empty" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"runs": 0}, "runs must be an integer >= 1"),
+    ({"runs": 2, "uncertainty": -0.1}, "uncertainty must be finite, >= 0"),
+    ({"runs": 2, "uncertainty": 1.0}, "uniform"),
+    ({"runs": 2, "per_parameter": {"g": 0.1}}, "never perturbed"),
+    ({"runs": 2, "per_parameter": {"k_xx": 0.1}}, "unknown parameter"),
+    ({"runs": 2, "initial_spread": {"theta": 0.1}}, "unknown state"),
+    ({"runs": 2, "distribution": "cauchy"}, "distribution must be one of"),
+    ({"runs": 2, "after": 10.0}, "must be shorter than the duration"),
+    ({}, "number of runs is not given"),
+])  # fmt: skip
+def test_bad_input(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        run_montecarlo({"simulation": {"duration": DURATION}}, progress=False, **kwargs)
+
+
+def test_bad_study_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[montecarlo]\nruns = 3\nspread = 0.1\n")
+    with pytest.raises(ConfigError, match=r"bad.toml: unknown key 'spread' in \[montecarlo\]"):
+        load_study(bad)
+    bad.write_text("[montecarlo]\nruns = 3\nuncertainty = -1\n")
+    with pytest.raises(ValueError, match=r"\[montecarlo\] uncertainty must be"):
+        run_montecarlo(bad, progress=False)
+
+
+def test_unreachable_scheduler_fails_fast(tmp_path, monkeypatch, capsys):
+    start = time.perf_counter()
+    with pytest.raises(SchedulerError, match="cannot reach the Dask scheduler"):
+        run_montecarlo(runs=2, duration=DURATION, after=AFTER, scheduler="tcp://127.0.0.1:9",
+                       progress=False, out_dir=tmp_path / "never")
+    assert time.perf_counter() - start < 8.0
+    assert not (tmp_path / "never").exists()  # nothing written before connecting
+    argv = ["montecarlo", "--runs", "2", "--duration", "5", "--after", "3",
+            "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "o")]
+    assert _main(argv, monkeypatch) == 2
+    err = capsys.readouterr().err
+    assert "twinrotor: error: cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'" in err
+    assert _main(["montecarlo", "--runs", "0"], monkeypatch) == 2
+    assert "runs must be an integer >= 1" in capsys.readouterr().err
+    assert _main(["montecarlo", "--runs", "3", "--uncertainty", "-0.5"], monkeypatch) == 2
+    assert "uncertainty must be finite, >= 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("path", sorted(Path(__file__).resolve().parents[1].glob(
+    "configs/montecarlo-*.toml")), ids=lambda p: p.name)
+def test_study_configs_load(path):
+    cfg, table = load_study(path)
+    settings = resolve_settings(table)
+    assert settings.runs >= 100 and settings.after < cfg.duration
