@@ -92,9 +92,9 @@ def _summary(result) -> str:
 
 
 def _commands() -> list[Callable]:
-    from twinrotor import cli_compare
+    from twinrotor import cli_compare, cli_montecarlo
 
-    return [_add_simulate, cli_compare.add_parser]
+    return [_add_simulate, cli_compare.add_parser, cli_montecarlo.add_parser]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -185,6 +185,7 @@ _TABLES = {
     "sensors": {"noise_psi", "noise_phi", "noise_omega", "resolution_psi", "resolution_phi"},
     "actuators": {"delay"},
     "disturbance": {"torque_psi", "torque_phi", "torque_std"},
+    "montecarlo": None,  # a study's table (twinrotor.montecarlo); a single run ignores it
 }
 
 _REFERENCE_KEYS = {
@@ -249,6 +250,7 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
             raise ConfigError(f"[{table}] must be a table, got {value!r}")
         if _TABLES[table] is not None:
             _check_keys(table, value, _TABLES[table])
+    data = {k: v for k, v in data.items() if k != "montecarlo"}
 
     model = data.get("model", {})
     preset = model.get("preset", "paper")

@@ -81,7 +81,9 @@ def _rows(values: Any, n: int, width: int, what: str, pack: Callable | None = No
     if not np.all(np.isfinite(arr)):
         row, col = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(f"{what}[{row}, {col}] must be finite, got {arr[row, col]!r}")
-    return np.ascontiguousarray(arr)
+    # a fresh, writeable C array: broadcast views are read-only, and a read-only array is a
+    # different numba signature (a second compile of the batch kernel)
+    return np.array(arr, dtype=np.float64, order="C")
 
 
 def simulate_batch(
@@ -137,7 +139,7 @@ def simulate_batch(
                  "references", Reference.to_vector)
     opts = _rows(cfg.options.to_vector() if options is None else options, n, L.N_OPTIONS,
                  "options", SimulationOptions.to_vector)
-    cstate = np.ascontiguousarray(np.broadcast_to(ctrl.initial_state(), (n, STATE_SIZE)))
+    cstate = np.array(np.broadcast_to(ctrl.initial_state(), (n, STATE_SIZE)), order="C")
 
     steps = cfg.n_steps
     n_rec = steps // record_every + 1 if record_every else 1
