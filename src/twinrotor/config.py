@@ -104,9 +104,13 @@ class SimulationConfig:
     preset: str = "paper"
     overrides: dict[str, float] = field(default_factory=dict)
     controller: ControllerDesign = field(default_factory=CascadeController)
-    controller_table: dict[str, Any] = field(default_factory=lambda: {"kind": "cascade"})
+    controller_table: dict[str, Any] = field(
+        default_factory=lambda: {"kind": "cascade"}, compare=False
+    )  # as read; to_dict() writes the design itself
     reference: Reference = field(default_factory=PaperReference)
-    reference_table: dict[str, Any] = field(default_factory=lambda: {"kind": "paper"})
+    reference_table: dict[str, Any] = field(
+        default_factory=lambda: {"kind": "paper"}, compare=False
+    )  # as read, written back when it still describes ``reference``
     initial_state: tuple[float, ...] = (0.0,) * 6
     duration: float = 400.0
     dt: float = 1e-3
@@ -131,19 +135,31 @@ class SimulationConfig:
         return from_dict(data)
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved configuration as TOML-ready nested tables."""
+        """The resolved configuration as TOML-ready nested tables.
+
+        Built from the objects themselves (parameters, controller, reference), so a config
+        changed with ``dataclasses.replace`` is written as it is, not as it was read.
+        """
         o = self.options
+        preset, overrides = _as_preset_and_overrides(self.params, self.preset)
+        controller = self.controller.to_table()
+        if self.controller.params != self.params:
+            c_preset, c_overrides = _as_preset_and_overrides(self.controller.params, "paper")
+            controller |= {"preset": c_preset, "parameters": c_overrides}
+        try:
+            table_matches = _reference(dict(self.reference_table)) == self.reference
+        except ConfigError:
+            table_matches = False
+        reference = self.reference_table if table_matches else _reference_table(self.reference)
         return {
-            "model": {"preset": self.preset, "parameters": dict(self.overrides)},
+            "model": {"preset": preset, "parameters": overrides},
             "simulation": {
                 "duration": self.duration, "dt": self.dt, "substeps": self.substeps,
                 "settle_time": o.settle_time, "band": o.band, "seed": o.seed,
             },
             "initial": dict(zip(STATE_NAMES, self.initial_state, strict=True)),
-            "controller": self.controller.to_table() | _plain(
-                {k: v for k, v in self.controller_table.items() if k in ("preset", "parameters")}
-            ),
-            "reference": _plain(self.reference_table),
+            "controller": _plain(controller),
+            "reference": _plain(reference),
             "sensors": {
                 "noise_psi": o.noise_psi, "noise_phi": o.noise_phi,
                 "noise_omega": o.noise_omega, "resolution_psi": o.resolution_psi,
@@ -160,6 +176,20 @@ class SimulationConfig:
         import tomli_w
 
         return tomli_w.dumps(self.to_dict())
+
+
+def _as_preset_and_overrides(params: Parameters, preset: str) -> tuple[str, dict[str, float]]:
+    """A preset (``preset`` if it fits the l_T1 sign) and the overrides that give ``params``."""
+    if get_preset(preset).l_T1_sign != params.l_T1_sign:
+        preset = "paper" if params.l_T1_sign > 0 else "paper-as-printed"
+    base = get_preset(preset).to_dict()
+    return preset, {k: v for k, v in params.to_dict().items() if v != base[k]}
+
+
+def _reference_table(reference: Reference) -> dict[str, Any]:
+    fields_ = {f.name: getattr(reference, f.name) for f in dataclasses.fields(reference) if f.init}
+    kind = "step" if isinstance(reference, StepReference) else "multisine"
+    return {"kind": kind, **fields_}
 
 
 def _plain(table: dict[str, Any]) -> dict[str, Any]:
