@@ -97,7 +97,9 @@ def test_python_controller_matches_the_compiled_one():
     compiled = tr.simulate(cfg)
     sampled = cfg.controller.sampled(cfg.reference, cfg.dt)
     python = tr.simulate(cfg, controller=sampled)
-    np.testing.assert_array_equal(python.record, compiled.record)
+    # the sampled controller evaluates q* directly, the compiled loop by phasor rotation
+    # (equal to ~1e-15): the runs agree to rounding, not bit for bit
+    np.testing.assert_allclose(python.record, compiled.record, rtol=1e-11, atol=1e-12)
 
 
 def test_divergence_stops_with_time_and_state():
@@ -113,3 +115,18 @@ def test_diverging_plant_reports_when_and_which_state_blew_up():
     # region: the loop diverges and the simulator must say when and which state
     with pytest.raises(tr.SimulationDiverged, match=r"diverged at t = \d+(\.\d+)? s: dpsi = "):
         tr.simulate(duration=60.0, dt=0.5)
+
+
+def test_reference_on_the_sampling_grid_equals_direct_evaluation():
+    from twinrotor.references import MAX_SINES, reference_kernel, reference_on_grid
+
+    ref = tr.PaperReference()
+    v, dt = ref.to_vector(), 1e-3
+    phasors = np.empty((2 * MAX_SINES, 4))
+    on_grid, direct = np.empty(6), np.empty(6)
+    worst = 0.0
+    for k in range(5000):  # spans several re-anchorings
+        reference_on_grid(ref.kind, k, dt, v, phasors, on_grid)
+        reference_kernel(ref.kind, k * dt, v, direct)
+        worst = max(worst, float(np.max(np.abs(on_grid - direct))))
+    assert worst < 1e-12

@@ -84,6 +84,45 @@ def reference_kernel(kind: int, t: float, v, out) -> None:
     out[1], out[3], out[5] = b
 
 
+REANCHOR_STEPS = 1024  # exact sin/cos every this many samples, rotations in between
+
+
+@njit(cache=True, error_model="numpy")
+def reference_on_grid(kind: int, k: int, dt: float, v, phasors, out) -> None:
+    """``reference_kernel`` at t = k dt, for k = 0, 1, 2, ... called in order.
+
+    For a multisine each term's (sin, cos) is advanced by one rotation through the
+    angle w dt instead of being evaluated (two multiplications and an addition instead
+    of two transcendental calls), and evaluated exactly every ``REANCHOR_STEPS`` samples:
+    the rotations' round-off stays below ~1e-13 rad. ``phasors`` is a scratch array of
+    shape (2 * MAX_SINES, 4) owned by the caller. Other kinds call ``reference_kernel``.
+    """
+    if kind != MULTISINE:
+        reference_kernel(kind, k * dt, v, out)
+        return
+    t = k * dt
+    anchor = k % REANCHOR_STEPS == 0
+    for axis in range(2):
+        base = axis * _AXIS
+        q, dq, ddq = v[base], 0.0, 0.0
+        for i in range(int(v[base + 1])):
+            a = v[base + 2 + 3 * i]
+            w = v[base + 3 + 3 * i]
+            ph = phasors[axis * MAX_SINES + i]
+            if anchor:
+                ph[0] = math.sin(w * t + v[base + 4 + 3 * i])
+                ph[1] = math.cos(w * t + v[base + 4 + 3 * i])
+                ph[2] = math.sin(w * dt)
+                ph[3] = math.cos(w * dt)
+            s, c = ph[0], ph[1]
+            q += a * s
+            dq += a * w * c
+            ddq -= a * w * w * s
+            ph[0] = s * ph[3] + c * ph[2]
+            ph[1] = c * ph[3] - s * ph[2]
+        out[axis], out[2 + axis], out[4 + axis] = q, dq, ddq
+
+
 class Reference:
     """Base of the reference dataclasses: evaluation from Python through the kernel."""
 

@@ -22,7 +22,7 @@ from numba import njit, prange
 from twinrotor.control.dispatch import DIAG_SIZE, controller_step
 from twinrotor.model import layout as P
 from twinrotor.model.plant import rk4_step, saturate
-from twinrotor.references import reference_kernel
+from twinrotor.references import MAX_SINES, reference_on_grid
 from twinrotor.simulation.layout import (
     DIVERGENCE_LIMIT,
     N_METRICS,
@@ -131,6 +131,7 @@ def run_kernel(x, p, ctrl_kind, gains, p_ctrl, cstate, ref_kind, ref_vec, dt, n_
     record_every > 0.
     """
     ref = np.empty(6)
+    phasors = np.empty((2 * MAX_SINES, 4))
     xm = np.empty(6)
     diag = np.full(DIAG_SIZE, np.nan)
     work = np.empty((5, 6))
@@ -150,7 +151,7 @@ def run_kernel(x, p, ctrl_kind, gains, p_ctrl, cstate, ref_kind, ref_vec, dt, n_
     h = dt / substeps
     for k in range(n_steps + 1):
         t = k * dt
-        reference_kernel(ref_kind, t, ref_vec, ref)
+        reference_on_grid(ref_kind, k, dt, ref_vec, phasors, ref)
         _measure(x, opts, noisy, xm)
         raw_m, raw_t, status = controller_step(ctrl_kind, t, xm, ref, gains, p_ctrl, cstate,
                                                dt, diag)

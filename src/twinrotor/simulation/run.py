@@ -15,7 +15,7 @@ from twinrotor.config import SimulationConfig, from_dict, load_config
 from twinrotor.control.base import STATUS_MESSAGES, ControllerError
 from twinrotor.metrics import metrics_from_record
 from twinrotor.model.plant import rk4_step, saturate
-from twinrotor.references import reference_kernel
+from twinrotor.references import MAX_SINES, reference_on_grid
 from twinrotor.simulation import layout as L
 from twinrotor.simulation.kernel import run_kernel
 
@@ -148,13 +148,14 @@ def _simulate_python(cfg: SimulationConfig, controller: Callable) -> Result:
     x = np.array(cfg.initial_state, dtype=np.float64)
     record = np.full((n + 1, L.N_SIGNALS), np.nan)
     ref = np.empty(6)
+    phasors = np.empty((2 * MAX_SINES, 4))
     work = np.empty((5, 6))
     ref_vec = cfg.reference.to_vector()
     tau = cfg.options.torque_psi, cfg.options.torque_phi
     start = time.perf_counter()
     for k in range(n + 1):
         t = k * dt
-        reference_kernel(cfg.reference.kind, t, ref_vec, ref)
+        reference_on_grid(cfg.reference.kind, k, dt, ref_vec, phasors, ref)
         u = np.asarray(controller(t, x.copy()), dtype=np.float64)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
             raise ValueError(f"controller returned {u!r} at t = {t:.6g} s; expected 2 finite volts")
