@@ -226,16 +226,21 @@ _REFERENCE_KEYS = {
 }
 
 
-def load_config(path: str | Path) -> SimulationConfig:
-    """Read and validate a TOML file; errors name the file and the key."""
-    path = Path(path)
+def read_toml(path: Path) -> dict[str, Any]:
+    """The tables of a TOML file, or a ConfigError naming the file."""
     try:
         with path.open("rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_config(path: str | Path) -> SimulationConfig:
+    """Read and validate a TOML file; errors name the file and the key."""
+    path = Path(path)
+    data = read_toml(path)
     try:
         return from_dict(data)
     except ConfigError as exc:

@@ -27,14 +27,13 @@ options) over the ``[montecarlo]`` table over the defaults above.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from twinrotor._checks import STATE_NAMES
-from twinrotor.config import ConfigError, SimulationConfig, from_dict
+from twinrotor.config import ConfigError, SimulationConfig, from_dict, read_toml
 from twinrotor.sampling import DISTRIBUTIONS, FIXED_NAMES, PERTURBED_NAMES
 
 __all__ = ["MonteCarloSettings", "load_study", "resolve_settings"]
@@ -208,13 +207,7 @@ def resolve_settings(table: Mapping[str, Any] | None = None, **overrides: Any
 def load_study(path: str | Path) -> tuple[SimulationConfig, dict[str, Any]]:
     """The base run config and the raw ``[montecarlo]`` table of a study TOML file."""
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"config file {str(path)!r} not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path)
     table = data.pop("montecarlo", {})
     if not isinstance(table, dict):
         raise ConfigError(f"{path}: [montecarlo] must be a table, got {table!r}")
