@@ -3,7 +3,7 @@
 A :class:`Scenario` fixes everything but the controller: reference, duration, initial
 state, the *true* plant (which may differ from the controller's nominal parameters) and a
 constant disturbance torque. :func:`compare` runs every controller on every scenario
-through the compiled closed loop (``simulation.kernel.run_kernel``) and returns one
+through :func:`twinrotor.simulate` (the compiled closed loop) and returns one
 DataFrame row per pair, with these columns (SI units; errors e = q - q*):
 
 ``rms_psi``, ``rms_phi`` (rad): RMS error over the whole run; ``rms_settled_psi``,
@@ -14,7 +14,7 @@ DataFrame row per pair, with these columns (SI units; errors e = q - q*):
 inside ``band`` (NaN: never settles); ``overshoot_psi``, ``overshoot_phi`` (%): overshoot
 of a step, relative to its size (NaN for an axis without a step); ``energy`` (V^2 s):
 integral of u_m^2 + u_t^2; ``saturated`` (s): time during which the commanded voltage
-exceeded u_max, the longer of the two inputs'; ``status``: 0 or the kernel's failure status.
+exceeded u_max, the longer of the two inputs'; ``status``: 0, or 1 for a run that failed.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from twinrotor.control.base import ControllerDesign
-from twinrotor.control.dispatch import STATE_SIZE
+from twinrotor.config import SimulationConfig, SimulationOptions
+from twinrotor.control.base import ControllerDesign, ControllerError
 from twinrotor.parameters import Parameters
 from twinrotor.references import (
     ConstantReference,
@@ -34,19 +34,8 @@ from twinrotor.references import (
     Reference,
     StepReference,
 )
-from twinrotor.simulation.kernel import run_kernel
-from twinrotor.simulation.layout import (
-    METRICS,
-    N_METRICS,
-    N_OPTIONS,
-    N_SIGNALS,
-    OPT_BAND,
-    OPT_SEED,
-    OPT_SETTLE_TIME,
-    OPT_TAU_PHI,
-    OPT_TAU_PSI,
-    SIGNALS,
-)
+from twinrotor.simulation.layout import METRICS, SIGNALS
+from twinrotor.simulation.run import SimulationDiverged, simulate
 from twinrotor.trim import trim
 
 __all__ = ["Scenario", "compare", "default_scenarios", "mismatched_plant", "run"]
@@ -119,30 +108,30 @@ def run(
     substeps: int = 1,
     record_every: int = 10,
 ) -> tuple[int, np.ndarray, np.ndarray]:
-    """Simulate one (controller, scenario) pair: (status, metrics vector, record array)."""
+    """Simulate one (controller, scenario) pair through :func:`twinrotor.simulate`.
+
+    Returns (status, metrics vector, record array); a run that diverges or whose
+    controller fails has status 1, NaN metrics and an empty record.
+    """
     plant = scenario.plant if scenario.plant is not None else design.params
-    p = plant.to_vector()
     if scenario.x0 is None:
         q0 = scenario.reference.evaluate(0.0)
-        x = trim(q0[0], q0[1], plant).state.copy()
+        x0 = tuple(trim(q0[0], q0[1], plant).state)
     else:
-        x = np.array(scenario.x0, dtype=np.float64)
-    n_steps = round(scenario.duration / dt)
-    opts = np.zeros(N_OPTIONS)
-    opts[OPT_SEED] = -1.0
-    opts[OPT_SETTLE_TIME] = scenario.settle_time
-    opts[OPT_BAND] = scenario.band
-    opts[OPT_TAU_PSI], opts[OPT_TAU_PHI] = scenario.tau
-    record = np.zeros((n_steps // record_every + 1, N_SIGNALS))
-    metrics = np.full(N_METRICS, np.nan)
-    cstate = np.zeros(STATE_SIZE)
-    cstate[: design.initial_state().size] = design.initial_state()
-    status, _ = run_kernel(
-        x, p, design.kind, design.gains_vector(), design.params_vector(), cstate,
-        scenario.reference.kind, scenario.reference.to_vector(), dt, n_steps, substeps,
-        record_every, opts, record, metrics,
+        x0 = tuple(float(v) for v in scenario.x0)
+    config = SimulationConfig(
+        params=plant, controller=design, reference=scenario.reference, initial_state=x0,
+        duration=scenario.duration, dt=dt, substeps=substeps,
+        options=SimulationOptions(
+            torque_psi=scenario.tau[0], torque_phi=scenario.tau[1],
+            settle_time=scenario.settle_time, band=scenario.band,
+        ),
     )  # fmt: skip
-    return int(status), metrics, record
+    try:
+        result = simulate(config, record_every=record_every)
+    except (SimulationDiverged, ControllerError):
+        return 1, np.full(len(METRICS), np.nan), np.empty((0, len(SIGNALS)))
+    return 0, np.array([result.metrics[name] for name in METRICS]), result.record
 
 
 def _overshoot(record: np.ndarray, axis: int, step: tuple[float, float] | None) -> float:
