@@ -45,14 +45,12 @@ def _add_simulate(sub) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from twinrotor.output import atomic_folder, write_result
+    from twinrotor.output import atomic_folder, check_out_folder, write_result
     from twinrotor.simulation.run import resolve_config, simulate
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)
     out = args.out or default_out("simulate")
-    if out.exists() and not args.overwrite and any(out.iterdir()):
-        raise FileExistsError(f"output folder {str(out)!r} exists and is not empty "
-                              "(use --overwrite to replace it)")
+    check_out_folder(out, overwrite=args.overwrite)
     result = simulate(cfg, record_every=args.every)
     with atomic_folder(out, overwrite=True) as tmp:
         write_result(result, tmp)

@@ -59,7 +59,7 @@ def _designs(args: argparse.Namespace) -> dict[str, ControllerDesign]:
 def _compare(args: argparse.Namespace) -> int:
     from twinrotor.cli import default_out
     from twinrotor.compare import compare, default_scenarios
-    from twinrotor.output import atomic_folder
+    from twinrotor.output import atomic_folder, check_out_folder
 
     designs = _designs(args)
     scenarios = default_scenarios()
@@ -72,9 +72,7 @@ def _compare(args: argparse.Namespace) -> int:
                                   f"(known: {', '.join(known)})")
         scenarios = [known[n] for n in wanted]
     out = args.out or default_out("compare")
-    if out.exists() and not args.overwrite and any(out.iterdir()):
-        raise FileExistsError(f"output folder {str(out)!r} exists and is not empty "
-                              "(use --overwrite to replace it)")
+    check_out_folder(out, overwrite=args.overwrite)
     records: dict = {}
     table = compare(designs, scenarios, records=records)
     markdown = _markdown(table, scenarios)

@@ -22,15 +22,22 @@ from pathlib import Path
 from twinrotor.simulation.layout import SIGNALS
 from twinrotor.simulation.run import Result
 
-__all__ = ["atomic_folder", "write_result"]
+__all__ = ["atomic_folder", "check_out_folder", "write_result"]
+
+
+def check_out_folder(out: Path, *, overwrite: bool = False) -> None:
+    """Refuse an existing, non-empty output folder unless ``overwrite`` (before any work)."""
+    out = Path(out)
+    if out.exists() and not overwrite and any(out.iterdir()):
+        raise FileExistsError(f"output folder {str(out)!r} exists and is not empty "
+                              "(use --overwrite to replace it)")
 
 
 @contextmanager
 def atomic_folder(out: Path, *, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary folder that becomes ``out`` if the block finishes without error."""
     out = Path(out)
-    if out.exists() and not overwrite and any(out.iterdir()):
-        raise FileExistsError(f"output folder {str(out)!r} exists and is not empty")
+    check_out_folder(out, overwrite=overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from twinrotor.config import ConfigError, SimulationConfig
+from twinrotor.output import check_out_folder
 from twinrotor.simulation.run import resolve_config
 
 from . import engine
@@ -126,10 +127,8 @@ def _study(config: Any) -> tuple[SimulationConfig | dict | None, dict[str, Any]]
 
 def _prepare_out(out_dir: Path, overwrite: bool) -> Path:
     out_dir = Path(out_dir)
-    if out_dir.exists() and any(out_dir.iterdir()):
-        if not overwrite:
-            raise FileExistsError(f"output folder {str(out_dir)!r} exists and is not empty "
-                                  "(use --overwrite to replace it)")
+    check_out_folder(out_dir, overwrite=overwrite)
+    if out_dir.exists():
         shutil.rmtree(out_dir)
     chunk_dir = out_dir / "chunks"
     chunk_dir.mkdir(parents=True, exist_ok=True)
