@@ -102,7 +102,6 @@ class SimulationConfig:
 
     params: Parameters = field(default_factory=Parameters)
     preset: str = "paper"
-    overrides: dict[str, float] = field(default_factory=dict)
     controller: ControllerDesign = field(default_factory=CascadeController)
     controller_table: dict[str, Any] = field(
         default_factory=lambda: {"kind": "cascade"}, compare=False
@@ -350,7 +349,7 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
         band=band,
     )
     return SimulationConfig(
-        params=params, preset=preset, overrides={k: float(v) for k, v in overrides.items()},
+        params=params, preset=preset,
         controller=controller, controller_table=controller_table,
         reference=reference, reference_table=reference_table,
         initial_state=x0, duration=duration, dt=dt, substeps=substeps, options=options,
