@@ -148,9 +148,10 @@ def test_cascade_policy_reproduces_run_kernel():
     opts = np.zeros(N_OPTIONS)
     opts[OPT_SEED] = -1.0  # no noise
     status, _ = run_kernel(
-        x, Parameters().to_vector(), design.kind, design.gains_vector(), design.params_vector(),
-        design.initial_state(), reference.kind, reference.to_vector(), dt, n, substeps, 1,
-        opts, record, np.empty(N_METRICS),
+        x, Parameters().to_vector(),
+        (design.kind, design.gains_vector(), design.params_vector(), design.initial_state()),
+        (reference.kind, reference.to_vector()), (dt, n, substeps), opts,
+        (1, record, np.empty(N_METRICS)),
     )
     assert status == 0
     np.testing.assert_allclose(run["obs"][:, :6], record[:, 1:7], rtol=0, atol=1e-9)

@@ -39,7 +39,13 @@ import numpy as np
 from twinrotor._checks import STATE_NAMES, as_vector
 from twinrotor.control.dispatch import DIAG_SIZE, STATE_SIZE, controller_step
 from twinrotor.parameters import Parameters
-from twinrotor.references import Reference
+from twinrotor.references import (
+    MAX_SINES,
+    REANCHOR_STEPS,
+    Reference,
+    reference_kernel,
+    reference_on_grid,
+)
 
 
 class ControllerError(RuntimeError):
@@ -88,7 +94,10 @@ class SampledController:
     """(t, measured state) -> voltage, through the compiled ``controller_step`` kernel.
 
     After each call, ``diagnostics`` holds [omega_m*, omega_t*, gamma_psi, gamma_phi]
-    (NaN for laws that have no such signals).
+    (NaN for laws that have no such signals). Called at t = 0, dt, 2 dt, ... in order
+    (as the simulator does), the reference is sampled exactly as the compiled loop
+    samples it (``reference_on_grid``), so a run with this object equals the compiled
+    run bit for bit; at any other t it is evaluated directly.
     """
 
     def __init__(self, design: ControllerDesign, reference: Reference, dt: float) -> None:
@@ -99,19 +108,31 @@ class SampledController:
         self._params = design.params_vector()
         self._ref_vector = reference.to_vector()
         self._ref = np.empty(6)
+        self._phasors = np.empty((2 * MAX_SINES, 4))
         self.diagnostics = np.full(DIAG_SIZE, np.nan)
         self.reset()
 
     def reset(self) -> None:
         self._cstate = self.design.initial_state().copy()
+        self._last_k = -1
+
+    def _sample_reference(self, t: float) -> None:
+        k = round(t / self.dt)
+        on_grid = k * self.dt == t
+        if on_grid and (k == self._last_k + 1 or k % REANCHOR_STEPS == 0):
+            reference_on_grid(self.reference.kind, k, self.dt, self._ref_vector,
+                              self._phasors, self._ref)
+            self._last_k = k
+        else:
+            reference_kernel(self.reference.kind, t, self._ref_vector, self._ref)
+            self._last_k = -2  # the phasors are stale until the next anchor
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
-        from twinrotor.references import reference_kernel
-
         x = as_vector(x, STATE_NAMES, "state")
-        reference_kernel(self.reference.kind, float(t), self._ref_vector, self._ref)
+        t = float(t)
+        self._sample_reference(t)
         u_m, u_t, status = controller_step(
-            self.design.kind, float(t), x, self._ref, self._gains, self._params,
+            self.design.kind, t, x, self._ref, self._gains, self._params,
             self._cstate, self.dt, self.diagnostics,
         )
         if status:

@@ -1,9 +1,9 @@
 """Compiled step of the TRMS environments: ZOH action, RK4 substeps, reference, reward.
 
-``env_step`` advances one environment by one control period in place. It performs
-exactly the arithmetic of the closed loop ``run_kernel`` (``twinrotor.simulation``):
-the saturated voltage is held over [t_k, t_{k+1}), the plant makes ``substeps``
-``rk4_step`` calls of h = dt/substeps (stop impacts included), and the reference is
+``env_step`` advances one environment by one control period in place, through the
+closed loop's own plant period (``twinrotor.simulation.step.hold``): the saturated
+voltage is held over [t_k, t_{k+1}), the plant makes ``substeps`` RK4 steps of
+h = dt/substeps (stop impacts included), and the reference is
 sampled at t_{k+1} = (k + 1) dt (a product, not a running sum, so long episodes do
 not drift). ``env_step_batch`` runs it over a batch with ``prange``.
 """
@@ -25,8 +25,9 @@ from twinrotor.gym.config import (
     CFG_W_U,
 )
 from twinrotor.model import layout as P
-from twinrotor.model.plant import rk4_step, saturate
+from twinrotor.model.plant import saturate
 from twinrotor.references import reference_kernel
+from twinrotor.simulation.step import hold
 
 #: ``env_step`` status codes
 RUNNING, AT_STOP, DIVERGED = 0, 1, 2
@@ -66,9 +67,7 @@ def env_step(x, a_m: float, a_t: float, p, ref_kind: int, ref_vec, k: int, cfg, 
     u_t = saturate(a_t * cfg[CFG_ACTION_SCALE], u_max)
     u[0] = u_m
     u[1] = u_t
-    h = dt / substeps
-    for _ in range(substeps):
-        rk4_step(x, u_m, u_t, p, 0.0, 0.0, h, work)
+    hold(x, u_m, u_t, p, 0.0, 0.0, dt / substeps, substeps, work)
     observe(x, ref_kind, ref_vec, (k + 1) * dt, low, high, ref, obs)
     e_psi = x[0] - ref[0]
     e_phi = x[1] - ref[1]

@@ -3,7 +3,8 @@
 Two questions are kept apart:
 
 * ``integrate_holds``: the integrator. The controller is sampled at t_k exactly as in
-  the compiled loop (same kernel, same zero-order hold) and each hold interval
+  the compiled loop (the loop's own ``step.held_command``: same sensors, reference
+  sampling, controller and zero-order hold) and each hold interval
   [t_k, t_{k+1}] is integrated by an adaptive solver at tight tolerance. Comparing with
   ``simulate`` isolates the RK4 error.
 * ``integrate_continuous``: the sampling. The controller is evaluated at every
@@ -25,9 +26,21 @@ from twinrotor.config import SimulationConfig
 from twinrotor.control.base import STATUS_MESSAGES, ControllerError
 from twinrotor.control.dispatch import DIAG_SIZE, controller_step
 from twinrotor.model.plant import apply_stops, plant_rhs, saturate
-from twinrotor.references import reference_kernel
+from twinrotor.references import REANCHOR_STEPS, reference_kernel, reference_on_grid
+from twinrotor.simulation.layout import N_OPTIONS, OPT_SEED
+from twinrotor.simulation.run import kernel_inputs
+from twinrotor.simulation.step import SCRATCH_PHASORS, SCRATCH_REF, held_command, new_scratch
 
 __all__ = ["integrate_continuous", "integrate_holds"]
+
+
+@njit(cache=True)
+def _prime_reference(reference, k0, dt, scratch) -> None:
+    """Advance the reference phasors from the last anchor before k0 up to k0 - 1."""
+    ref_kind, ref_vec = reference
+    for k in range(k0 - k0 % REANCHOR_STEPS, k0):
+        reference_on_grid(ref_kind, k, dt, ref_vec, scratch[SCRATCH_PHASORS],
+                          scratch[SCRATCH_REF])
 
 
 @njit(cache=True)
@@ -75,7 +88,12 @@ def integrate_holds(cfg: SimulationConfig, x0: np.ndarray, t0: float, t1: float,
     ``t0`` must be a sampling instant; the controller must be stateless or its state is
     the design's initial state at t0. Returns (times, states).
     """
-    p, kind, gains, p_ctrl, cstate, ref_kind, ref_vec = _vectors(cfg)
+    p, controller, reference, _ = kernel_inputs(cfg)
+    opts = np.zeros(N_OPTIONS)
+    opts[OPT_SEED] = -1.0
+    scratch = new_scratch(0)
+    k0 = round(t0 / cfg.dt)
+    _prime_reference(reference, k0, cfg.dt, scratch)
     n = round((t1 - t0) / cfg.dt)
     times = t0 + cfg.dt * np.arange(n + 1)
     states = np.empty((n + 1, 6))
@@ -84,8 +102,8 @@ def integrate_holds(cfg: SimulationConfig, x0: np.ndarray, t0: float, t1: float,
         states[k] = x
         if k == n:
             break
-        u_m, u_t, status = _control(t, x, kind, gains, p_ctrl, cstate, ref_kind, ref_vec,
-                                    cfg.dt, cfg.params.u_max)
+        u_m, u_t, status = held_command(k0 + k, x, p, controller, reference, cfg.dt, opts, False,
+                                        scratch)
         if status:
             raise ControllerError(f"t = {t:.6g} s: {STATUS_MESSAGES[status]}")
         sol = solve_ivp(_held_rhs_ivp, (t, times[k + 1]), x, args=(u_m, u_t, p),

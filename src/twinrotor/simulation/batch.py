@@ -158,7 +158,7 @@ def simulate_batch(
             sl = slice(lo, hi)
             run_batch_kernel(
                 x0[sl], p[sl], ctrl.kind, g[sl], p_ctrl[sl], cstate[sl], cfg.reference.kind,
-                refs[sl], cfg.dt, steps, cfg.substeps, record_every, opts[sl],
+                refs[sl], (cfg.dt, steps, cfg.substeps), record_every, opts[sl],
                 record[sl] if record_every else record, metrics[sl], x_final[sl], status[sl],
             )  # fmt: skip
             if progress is not None:

@@ -13,13 +13,19 @@ import numpy as np
 from twinrotor._checks import STATE_NAMES
 from twinrotor.config import SimulationConfig, from_dict, load_config
 from twinrotor.control.base import STATUS_MESSAGES, ControllerError
-from twinrotor.metrics import metrics_from_record
-from twinrotor.model.plant import rk4_step, saturate
-from twinrotor.references import MAX_SINES, reference_on_grid
 from twinrotor.simulation import layout as L
 from twinrotor.simulation.kernel import run_kernel
+from twinrotor.simulation.online_metrics import accumulate, finish_metrics, new_accumulators
+from twinrotor.simulation.step import (
+    SCRATCH_DIAG,
+    SCRATCH_MEASURED,
+    actuate_and_advance,
+    new_scratch,
+    seed_noise,
+    sense,
+)
 
-__all__ = ["Result", "SimulationDiverged", "resolve_config", "simulate"]
+__all__ = ["Result", "SimulationDiverged", "kernel_inputs", "resolve_config", "simulate"]
 
 
 class SimulationDiverged(RuntimeError):
@@ -89,31 +95,28 @@ def simulate(
 
     ``config`` is a :class:`SimulationConfig`, a TOML file or a dict of tables; the
     keywords override it. ``controller`` replaces the config's compiled controller by any
-    sampled Python controller (see ``twinrotor.control.base``), run in a Python loop
-    around the compiled plant step (about 100x slower). ``record_every`` keeps every
-    n-th sample. Raises SimulationDiverged if the state blows up.
+    sampled Python controller (see ``twinrotor.control.base``), called inside the
+    compiled loop's own period (same sensors, delay and disturbances; about 100x
+    slower). ``record_every`` keeps every n-th sample. Raises SimulationDiverged if the
+    state blows up.
     """
     cfg = resolve_config(config, duration=duration, dt=dt, preset=preset)
-    if controller is not None:
-        return _simulate_python(cfg, controller)
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
+    if controller is not None:
+        return _simulate_python(cfg, controller, record_every)
     n = cfg.n_steps
     record = np.empty((n // record_every + 1, L.N_SIGNALS))
     metrics = np.empty(L.N_METRICS)
     x = np.array(cfg.initial_state, dtype=np.float64)
-    ctrl = cfg.controller
-    p, kind, gains = cfg.params.to_vector(), ctrl.kind, ctrl.gains_vector()
-    p_ctrl = ctrl.params_vector()
-    ref_kind, ref, opts = cfg.reference.kind, cfg.reference.to_vector(), cfg.options.to_vector()
+    p, ctrl, reference, opts = kernel_inputs(cfg)
     start = time.perf_counter()  # one step on copies: compiles or loads the kernel
-    run_kernel(x.copy(), p, kind, gains, p_ctrl, ctrl.initial_state(), ref_kind, ref,
-               cfg.dt, 1, cfg.substeps, 0, opts, record, np.empty(L.N_METRICS))
+    run_kernel(x.copy(), p, (*ctrl[:3], ctrl[3].copy()), reference, (cfg.dt, 1, cfg.substeps), opts,
+               (0, record, np.empty(L.N_METRICS)))
     jit = time.perf_counter() - start
     start = time.perf_counter()
-    status, step = run_kernel(x, p, kind, gains, p_ctrl, ctrl.initial_state(),
-                              ref_kind, ref, cfg.dt, n, cfg.substeps, record_every, opts,
-                              record, metrics)
+    status, step = run_kernel(x, p, ctrl, reference, (cfg.dt, n, cfg.substeps), opts,
+                              (record_every, record, metrics))
     wall = time.perf_counter() - start
     _raise_on_status(status, step, cfg.dt, x)
     metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
@@ -137,40 +140,53 @@ def _raise_on_status(status: int, step: int, dt: float, x: np.ndarray) -> None:
     raise ControllerError(f"t = {t:.6g} s, psi = {x[0]:.6g} rad: {STATUS_MESSAGES[status]}")
 
 
-def _simulate_python(cfg: SimulationConfig, controller: Callable) -> Result:
-    """The same timing as the compiled loop, with a Python controller (no noise/delay)."""
-    if cfg.options.random or cfg.options.delay_steps:
-        raise ValueError("noise, random torques and delay need a compiled controller")
+def kernel_inputs(cfg: SimulationConfig) -> tuple[np.ndarray, tuple, tuple, np.ndarray]:
+    """(plant vector, controller tuple, reference tuple, options vector) of ``cfg``, as
+    ``run_kernel`` and ``closed_loop_period`` take them."""
+    ctrl = cfg.controller
+    controller = (ctrl.kind, ctrl.gains_vector(), ctrl.params_vector(), ctrl.initial_state())
+    reference = (cfg.reference.kind, cfg.reference.to_vector())
+    return cfg.params.to_vector(), controller, reference, cfg.options.to_vector()
+
+
+def _simulate_python(cfg: SimulationConfig, controller: Callable, record_every: int) -> Result:
+    """The compiled loop's period (``step.sense``, then ``controller``, then
+    ``step.actuate_and_advance``) with a Python controller in the middle.
+
+    Noise, quantization, delay and disturbances are those of the compiled loop, drawn
+    from the same generator in the same order, so ``design.sampled(...)`` here gives the
+    compiled run bit for bit. What it cannot do: batches and Monte Carlo (compiled
+    controllers only), and speed (a Python call per period, about 100x slower).
+    """
     if hasattr(controller, "reset"):
         controller.reset()
-    p = cfg.params.to_vector()
-    n, dt, h = cfg.n_steps, cfg.dt, cfg.dt / cfg.substeps
+    p, _, reference, opts = kernel_inputs(cfg)
+    n, dt, substeps = cfg.n_steps, cfg.dt, cfg.substeps
     x = np.array(cfg.initial_state, dtype=np.float64)
-    record = np.full((n + 1, L.N_SIGNALS), np.nan)
-    ref = np.empty(6)
-    phasors = np.empty((2 * MAX_SINES, 4))
-    work = np.empty((5, 6))
-    ref_vec = cfg.reference.to_vector()
-    tau = cfg.options.torque_psi, cfg.options.torque_phi
+    record = np.empty((n + 1, L.N_SIGNALS))
+    scratch = new_scratch(int(opts[L.OPT_DELAY_STEPS]))
+    measured, diag = scratch[SCRATCH_MEASURED], scratch[SCRATCH_DIAG]
+    noisy = bool(opts[L.OPT_SEED] >= 0.0)
+    if noisy:
+        seed_noise(int(opts[L.OPT_SEED]))
+    acc = new_accumulators()
+    settle, band, u_max = cfg.options.settle_time, cfg.options.band, cfg.params.u_max
     start = time.perf_counter()
     for k in range(n + 1):
         t = k * dt
-        reference_on_grid(cfg.reference.kind, k, dt, ref_vec, phasors, ref)
-        u = np.asarray(controller(t, x.copy()), dtype=np.float64)
+        sense(k, x, reference, dt, opts, noisy, scratch)
+        u = np.asarray(controller(t, measured.copy()), dtype=np.float64)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
             raise ValueError(f"controller returned {u!r} at t = {t:.6g} s; expected 2 finite volts")
-        u_m = saturate(u[0], cfg.params.u_max)
-        u_t = saturate(u[1], cfg.params.u_max)
-        diag = getattr(controller, "diagnostics", np.full(4, np.nan))
-        record[k] = (t, *x, *ref[:4], diag[0], diag[1], u_m, u_t, diag[2], diag[3])
-        if k == n:
-            break
-        for _ in range(cfg.substeps):
-            rk4_step(x, u_m, u_t, p, tau[0], tau[1], h, work)
-        if not np.all(np.abs(x) < L.DIVERGENCE_LIMIT):
-            _raise_on_status(L.STATUS_DIVERGED, k + 1, dt, x)
+        diag[:] = getattr(controller, "diagnostics", np.nan)
+        status = actuate_and_advance(k, float(u[0]), float(u[1]), x, p, dt, substeps, opts,
+                                     noisy, scratch, record[k], k < n)
+        if status != L.STATUS_OK:
+            _raise_on_status(status, k + 1, dt, x)
+        if k < n:
+            accumulate(acc, k, record[k], u_max, settle, band)
     wall = time.perf_counter() - start
-    metrics = metrics_from_record(
-        record, dt, cfg.options.settle_time, cfg.options.band, cfg.params.u_max
-    )
-    return Result(cfg, record, metrics, x, wall)
+    metrics = np.empty(L.N_METRICS)
+    finish_metrics(acc, n, dt, metrics)
+    metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
+    return Result(cfg, record[::record_every].copy(), metric_values, x, wall)

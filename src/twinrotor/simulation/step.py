@@ -1,0 +1,206 @@
+"""One closed-loop period, written once: sense -> control -> delay -> saturate -> plant.
+
+Every loop in twinrotor advances time through these kernels: the simulator
+(``kernel.run_kernel``), the batch runner (``kernel.run_batch_kernel``), the
+Python-controller path of ``simulate``, the gym environments (``gym.kernels``) and the
+SciPy accuracy references (``accuracy``). A feature of the closed loop (a sensor model,
+an input delay, a disturbance) is added here and nowhere else.
+
+Timing of period k, from t_k = k dt to t_{k+1}:
+
+1. ``sense``: the reference sample at t_k (Eqs. 65-68 or another kind) and what the
+   sensors report of the true state x(t_k): Gaussian noise on psi, phi and both rotor
+   speeds, then encoder quantization of psi and phi (round to the nearest count);
+2. the controller maps (t_k, measured state, reference) to a raw command;
+3. ``actuate_and_advance`` (or ``held_command`` then ``record_and_advance``): the command enters a delay line of ``delay_steps`` periods
+   (0 V before the first one comes out), is saturated at +-u_max, the record row of
+   sample k is written (true state, reference, diagnostics, applied voltage), a random
+   disturbance torque is drawn if asked for, and the plant makes ``substeps`` classic
+   RK4 steps of dt/substeps with the voltage held (zero-order hold).
+
+Random draws (noise, then the torque) come from numba's generator, seeded once per run,
+in this fixed order, so a run is reproducible from its seed whichever loop drives it.
+
+The scratch buffers of a run come from ``new_scratch``; their positions are named by
+``SCRATCH_*`` below.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from twinrotor.control.dispatch import DIAG_SIZE, controller_step
+from twinrotor.model import layout as P
+from twinrotor.model.plant import rk4_step, saturate
+from twinrotor.references import MAX_SINES, reference_on_grid
+from twinrotor.simulation.layout import (
+    COL_GAMMA_PHI,
+    COL_GAMMA_PSI,
+    COL_OMEGA_M_REF,
+    COL_OMEGA_T_REF,
+    COL_REF,
+    COL_STATE,
+    COL_T,
+    COL_U_M,
+    COL_U_T,
+    DIVERGENCE_LIMIT,
+    N_SIGNALS,
+    OPT_NOISE_OMEGA,
+    OPT_NOISE_PHI,
+    OPT_NOISE_PSI,
+    OPT_QUANT_PHI,
+    OPT_QUANT_PSI,
+    OPT_TAU_PHI,
+    OPT_TAU_PSI,
+    OPT_TAU_STD,
+    STATUS_DIVERGED,
+    STATUS_OK,
+)
+
+# positions in the scratch tuple of ``new_scratch``
+SCRATCH_MEASURED, SCRATCH_DIAG, SCRATCH_QUEUE, SCRATCH_WORK = 0, 1, 2, 3
+SCRATCH_REF, SCRATCH_PHASORS, SCRATCH_ROW = 4, 5, 6
+
+
+@njit(cache=True, error_model="numpy")
+def quantize(value: float, resolution: float) -> float:
+    """An encoder's reading: ``value`` rounded to the nearest multiple of ``resolution``."""
+    if resolution > 0.0:
+        return resolution * math.floor(value / resolution + 0.5)
+    return value
+
+
+@njit(cache=True)
+def seed_noise(seed: int) -> None:
+    """Seed numba's generator, which every random draw of the loop uses."""
+    np.random.seed(seed)
+
+
+@njit(cache=True, error_model="numpy")
+def new_scratch(delay_steps: int):
+    """Buffers of one run: (measured state, diagnostics, delay line, RK4 work, reference
+    sample, reference phasors, a record row for unrecorded samples)."""
+    return (
+        np.empty(6),
+        np.full(DIAG_SIZE, np.nan),
+        np.zeros((delay_steps + 1, 2)),
+        np.empty((5, 6)),
+        np.empty(6),
+        np.empty((2 * MAX_SINES, 4)),
+        np.empty(N_SIGNALS),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
+    """Step 1: the reference sample at t_k and the measured state, into ``scratch``."""
+    ref_kind, ref_vec = reference
+    reference_on_grid(ref_kind, k, dt, ref_vec, scratch[SCRATCH_PHASORS], scratch[SCRATCH_REF])
+    xm = scratch[SCRATCH_MEASURED]
+    for i in range(6):
+        xm[i] = x[i]
+    if noisy:
+        xm[0] += opts[OPT_NOISE_PSI] * np.random.standard_normal()
+        xm[1] += opts[OPT_NOISE_PHI] * np.random.standard_normal()
+        xm[4] += opts[OPT_NOISE_OMEGA] * np.random.standard_normal()
+        xm[5] += opts[OPT_NOISE_OMEGA] * np.random.standard_normal()
+    xm[0] = quantize(xm[0], opts[OPT_QUANT_PSI])
+    xm[1] = quantize(xm[1], opts[OPT_QUANT_PHI])
+
+
+@njit(cache=True, error_model="numpy")
+def delay_and_saturate(k: int, raw_m: float, raw_t: float, queue, u_max: float):
+    """The voltage applied over period k: the command of period k - d (d = len(queue) - 1,
+    0 V before the first one), saturated at +-u_max."""
+    d = queue.shape[0] - 1
+    slot = k % (d + 1)
+    queue[slot, 0] = raw_m
+    queue[slot, 1] = raw_t
+    if k < d:
+        return saturate(0.0, u_max), saturate(0.0, u_max)
+    out = (k - d) % (d + 1)
+    return saturate(queue[out, 0], u_max), saturate(queue[out, 1], u_max)
+
+
+@njit(cache=True, error_model="numpy")
+def hold(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float,
+         substeps: int, work) -> None:
+    """The plant over one period with the voltage held: ``substeps`` RK4 steps of h."""
+    for _ in range(substeps):
+        rk4_step(x, u_m, u_t, p, tau_psi, tau_phi, h, work)
+
+
+@njit(cache=True, error_model="numpy")
+def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int, opts,
+                       noisy: bool, scratch, row, advance: bool) -> int:
+    """The record row of sample k, then (if ``advance``) the plant from t_k to t_{k+1}
+    under the applied voltage (u_m, u_t). Returns STATUS_OK or STATUS_DIVERGED."""
+    ref = scratch[SCRATCH_REF]
+    diag = scratch[SCRATCH_DIAG]
+    row[COL_T] = k * dt
+    for i in range(6):
+        row[COL_STATE + i] = x[i]
+    for i in range(4):
+        row[COL_REF + i] = ref[i]
+    row[COL_OMEGA_M_REF] = diag[0]
+    row[COL_OMEGA_T_REF] = diag[1]
+    row[COL_U_M] = u_m
+    row[COL_U_T] = u_t
+    row[COL_GAMMA_PSI] = diag[2]
+    row[COL_GAMMA_PHI] = diag[3]
+    if not advance:
+        return STATUS_OK
+    tau_psi = opts[OPT_TAU_PSI]
+    tau_phi = opts[OPT_TAU_PHI]
+    if noisy and opts[OPT_TAU_STD] > 0.0:
+        tau_psi += opts[OPT_TAU_STD] * np.random.standard_normal()
+        tau_phi += opts[OPT_TAU_STD] * np.random.standard_normal()
+    hold(x, u_m, u_t, p, tau_psi, tau_phi, dt / substeps, substeps, scratch[SCRATCH_WORK])
+    for i in range(6):
+        if not abs(x[i]) < DIVERGENCE_LIMIT:
+            return STATUS_DIVERGED
+    return STATUS_OK
+
+
+@njit(cache=True, error_model="numpy")
+def actuate_and_advance(k: int, raw_m: float, raw_t: float, x, p, dt: float, substeps: int,
+                        opts, noisy: bool, scratch, row, advance: bool) -> int:
+    """Step 3 for a raw command: delay, saturation, then ``record_and_advance``."""
+    u_m, u_t = delay_and_saturate(k, raw_m, raw_t, scratch[SCRATCH_QUEUE], p[P.u_max])
+    return record_and_advance(k, u_m, u_t, x, p, dt, substeps, opts, noisy, scratch, row,
+                              advance)
+
+
+@njit(cache=True, error_model="numpy")
+def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bool, scratch):
+    """Steps 1-2 and the delay line: the voltage (u_m, u_t, status) applied over period k.
+
+    ``controller`` = (kind, gains, nominal parameter vector, internal state),
+    ``reference`` = (kind, vector).
+    """
+    kind, gains, p_ctrl, cstate = controller
+    sense(k, x, reference, dt, opts, noisy, scratch)
+    raw_m, raw_t, status = controller_step(
+        kind, k * dt, scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF], gains, p_ctrl, cstate,
+        dt, scratch[SCRATCH_DIAG],
+    )
+    u_m, u_t = delay_and_saturate(k, raw_m, raw_t, scratch[SCRATCH_QUEUE], p[P.u_max])
+    return u_m, u_t, status
+
+
+@njit(cache=True, error_model="numpy")
+def closed_loop_period(k: int, x, p, controller, reference, dt: float, substeps: int, opts,
+                       noisy: bool, scratch, row, advance: bool) -> int:
+    """Period k of the closed loop with a compiled controller, in place on ``x``.
+
+    Returns STATUS_OK, the controller's status (the state is then x(t_k)) or
+    STATUS_DIVERGED (x is then the blown-up x(t_{k+1})).
+    """
+    u_m, u_t, status = held_command(k, x, p, controller, reference, dt, opts, noisy, scratch)
+    if status != STATUS_OK:
+        return status
+    return record_and_advance(k, u_m, u_t, x, p, dt, substeps, opts, noisy, scratch, row,
+                              advance)
