@@ -11,6 +11,7 @@ import pytest
 import scipy.linalg
 
 from twinrotor.compare import Scenario, compare, default_scenarios, mismatched_plant, run
+from twinrotor.config import SimulationConfig, SimulationOptions
 from twinrotor.control.designs import (
     CONTROLLERS,
     CascadeController,
@@ -24,7 +25,8 @@ from twinrotor.linearize import smooth_parameters
 from twinrotor.model import layout as P
 from twinrotor.model.terms import mass_matrix
 from twinrotor.parameters import Parameters
-from twinrotor.references import ConstantReference
+from twinrotor.references import ConstantReference, StepReference
+from twinrotor.simulation.run import simulate
 from twinrotor.trim import trim
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -165,3 +167,34 @@ def test_invalid_gains_are_rejected() -> None:
         CascadePlusController(ki_m=(200.0, 0.5))
     with pytest.raises(ValueError, match="'kp'"):
         PidController(kp=(1.0,))
+
+
+# -- compare's step and effort figures, recomputed by hand from a full-rate record -------
+def test_compare_figures_match_a_hand_computation():
+    step = StepReference(0.0, 0.4, 1.0, 0.3, 0.0, 0.0)
+    scen = Scenario("step", step, 12.0, event_time=1.0, steps=((0.0, 0.4), None),
+                    settle_time=8.0, band=0.01)
+    design = CONTROLLERS["lqr"]()
+    row = compare({"lqr": design}, [scen]).iloc[0]
+
+    x0 = tuple(trim(0.0, 0.0).state)
+    cfg = SimulationConfig(controller=design, reference=step, initial_state=x0, duration=12.0,
+                           options=SimulationOptions(settle_time=8.0, band=0.01))
+    rec = simulate(cfg).record
+    t, psi, psi_ref = rec[:, 0], rec[:, 1], rec[:, 7]
+    u = rec[:-1, 13:15]  # the voltage held over each of the n periods
+    overshoot = 100 * max(0.0, (psi.max() - 0.4) / 0.4)
+    outside = np.flatnonzero(np.abs(psi[:-1] - psi_ref[:-1]) >= 0.01)
+    settling = t[outside[-1] + 1] - 1.0
+    energy = float(np.sum(u**2) * 1e-3)
+    saturated = max(np.count_nonzero(np.abs(u[:, j]) >= 2.5) for j in range(2)) * 1e-3
+    tail = t >= 0.9 * 12.0
+    offset = float(np.mean(psi[tail] - psi_ref[tail]))
+
+    assert overshoot > 5.0 and saturated > 0.0  # LQR overshoots and saturates on this step
+    assert row["overshoot_psi"] == pytest.approx(overshoot, rel=1e-12)
+    assert row["settling_psi"] == pytest.approx(settling, rel=1e-12)
+    assert row["energy"] == pytest.approx(energy, rel=1e-12)
+    assert row["saturated"] == pytest.approx(saturated, rel=1e-12)
+    assert row["ss_psi"] == pytest.approx(offset, rel=1e-9, abs=1e-15)
+    assert np.isnan(row["overshoot_phi"])

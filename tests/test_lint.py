@@ -1,9 +1,14 @@
-"""The code base is ruff clean (the configuration lives in pyproject.toml)."""
+"""The code base is ruff clean (the configuration lives in pyproject.toml).
+
+ruff is run through this interpreter (``python -m ruff``), so the test finds the ruff of
+the environment the tests run in even when that environment's scripts are not on PATH.
+"""
 
 from __future__ import annotations
 
-import shutil
+import importlib.util
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,9 +17,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_ruff_check_passes():
-    ruff = shutil.which("ruff")
-    if ruff is None:
+    if importlib.util.find_spec("ruff") is None:
         pytest.fail("ruff is not installed: pip install -e '.[test]'")
-    proc = subprocess.run([ruff, "check", "src", "tests", "benchmarks", "examples"], cwd=ROOT,
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ruff", "check", "src", "tests", "benchmarks", "examples", "tools"],
+        cwd=ROOT, capture_output=True, text=True,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -18,10 +17,6 @@ __all__ = ["main"]
 USER_ERRORS: tuple[type[BaseException], ...] = (
     ConfigError, ParameterError, ControllerError, ValueError, FileExistsError, OSError,
 )  # fmt: skip
-
-
-def default_out(command: str) -> Path:
-    return Path("twinrotor-out") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def _add_simulate(sub) -> None:
@@ -45,7 +40,7 @@ def _add_simulate(sub) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from twinrotor.output import atomic_folder, check_out_folder, write_result
+    from twinrotor.output import atomic_folder, check_out_folder, default_out, write_result
     from twinrotor.simulation.run import resolve_config, simulate
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)

@@ -57,9 +57,8 @@ def _designs(args: argparse.Namespace) -> dict[str, ControllerDesign]:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from twinrotor.cli import default_out
     from twinrotor.compare import compare, default_scenarios
-    from twinrotor.output import atomic_folder, check_out_folder
+    from twinrotor.output import atomic_folder, check_out_folder, default_out
 
     designs = _designs(args)
     scenarios = default_scenarios()

@@ -40,6 +40,7 @@ from twinrotor.trim import trim
 
 __all__ = ["Scenario", "compare", "default_scenarios", "mismatched_plant", "run"]
 
+RECORD_EVERY = 10  # samples kept in ``records`` (the figures); metrics use every sample
 _M = {name: i for i, name in enumerate(METRICS)}
 _S = {name: i for i, name in enumerate(SIGNALS)}
 
@@ -106,7 +107,7 @@ def run(
     *,
     dt: float = 1e-3,
     substeps: int = 1,
-    record_every: int = 10,
+    record_every: int = 1,
 ) -> tuple[int, np.ndarray, np.ndarray]:
     """Simulate one (controller, scenario) pair through :func:`twinrotor.simulate`.
 
@@ -165,7 +166,7 @@ def compare(
         for label, design in controllers.items():
             status, m, rec = run(design, scen, dt=dt, substeps=substeps)
             if records is not None:
-                records[(label, scen.name)] = rec
+                records[(label, scen.name)] = rec[::RECORD_EVERY]
             tail = rec[rec[:, 0] >= 0.9 * scen.duration]
             row: dict[str, object] = {"controller": label, "scenario": scen.name}
             for a, axis in enumerate(("psi", "phi")):

@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -23,6 +24,11 @@ from twinrotor.simulation.layout import SIGNALS
 from twinrotor.simulation.run import Result
 
 __all__ = ["atomic_folder", "check_out_folder", "write_result"]
+
+
+def default_out(command: str) -> Path:
+    """The default output folder of a command: twinrotor-out/COMMAND-TIME."""
+    return Path("twinrotor-out") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def check_out_folder(out: Path, *, overwrite: bool = False) -> None:

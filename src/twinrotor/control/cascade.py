@@ -10,15 +10,9 @@ All model terms are the plant's own kernels evaluated with the controller's (nom
 parameter vector; D is C q_dot + G + F + the cable torque, i.e. Eq. 45 without the
 reaction torques (Eq. 58).
 
-Direction-dependent E (erratum 5): for cos(psi) > 0 the four matrices E(+-, +-) have
-determinants of one sign (cos psi (C_Tm l_m C_Tt l_t - C_Rt C_Rm) > 0), so
-Omega -> E(sgn Omega) Omega is a continuous, coherently oriented piecewise-linear map and
-Eq. 61 has exactly one solution whose signs select the coefficients it was computed with.
-``solve_rotor_thrusts`` tries the four sign patterns and returns that one. If rounding
-leaves none consistent (a component within rounding of zero), the pattern of the
-measured rotor directions is used. |cos psi| < ``COS_PSI_MIN`` (psi near +-pi/2, far
-outside the pitch stops) makes E singular: the kernel reports ``STATUS_SINGULAR_E``
-and the simulator stops with an error naming the time and psi.
+Eq. 61 is solved for Omega by the model's direction-consistent inverse of E
+(``model.inverse.solve_rotor_thrusts``, erratum 5); a singular E (psi near +-pi/2) gives
+``STATUS_SINGULAR_E`` and the simulator stops with an error naming the time and psi.
 """
 
 from __future__ import annotations
@@ -29,18 +23,19 @@ from numba import njit
 
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import gamma_terms
+from twinrotor.model.inverse import (  # noqa: F401 (STATUS_*: the law's status codes)
+    STATUS_OK,
+    STATUS_SINGULAR_E,
+    signed_sqrt,
+    solve_rotor_thrusts,
+)
 from twinrotor.model.mechanical import (
     cable_and_reaction_torque,
     coriolis_matrix,
     friction_torque,
     gravity_torque,
-    input_matrix,
     mass_matrix,
 )
-
-STATUS_OK = 0
-STATUS_SINGULAR_E = 1
-COS_PSI_MIN = 1e-6
 
 # gains vector layout shared by the cascade variants
 KP_E_M, KP_E_T, KD_M_PSI, KD_M_PHI, KP_M_PSI, KP_M_PHI = range(6)
@@ -70,36 +65,6 @@ def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra:
     d_psi = c11 * dpsi + c12 * dphi + gravity_torque(s, c, p) + f_psi  # Eq. 59
     d_phi = c21 * dpsi + c22 * dphi + f_phi + cable  # Eq. 60
     return m11 * g_psi + m12 * g_phi + d_psi, m12 * g_psi + m22 * g_phi + d_phi, g_psi, g_phi
-
-
-@njit(cache=True, error_model="numpy")
-def solve_rotor_thrusts(psi: float, w_psi: float, w_phi: float, w_m: float, w_t: float, p):
-    """Omega = E^-1 w with direction-consistent coefficients (Eq. 61, erratum 5).
-
-    Returns (Omega_m, Omega_t, status); w_m, w_t are the measured speeds used only for
-    the fallback pattern.
-    """
-    c = math.cos(psi)
-    if abs(c) < COS_PSI_MIN:
-        return 0.0, 0.0, STATUS_SINGULAR_E
-    for pattern in range(4):
-        main_pos = pattern < 2
-        tail_pos = pattern % 2 == 0
-        e11, e12, e21, e22 = input_matrix(c, main_pos, tail_pos, p)
-        det = e11 * e22 - e12 * e21
-        om_m = (e22 * w_psi - e12 * w_phi) / det
-        om_t = (e11 * w_phi - e21 * w_psi) / det
-        if (om_m >= 0.0) == main_pos and (om_t >= 0.0) == tail_pos:
-            return om_m, om_t, STATUS_OK
-    e11, e12, e21, e22 = input_matrix(c, w_m >= 0.0, w_t >= 0.0, p)
-    det = e11 * e22 - e12 * e21
-    return (e22 * w_psi - e12 * w_phi) / det, (e11 * w_phi - e21 * w_psi) / det, STATUS_OK
-
-
-@njit(cache=True, error_model="numpy")
-def signed_sqrt(v: float) -> float:
-    """omega* = sgn(Omega) sqrt|Omega| (Eq. 64)."""
-    return math.copysign(math.sqrt(abs(v)), v)
 
 
 @njit(cache=True, error_model="numpy")

@@ -41,15 +41,9 @@ import math
 import numpy as np
 from numba import njit
 
-from twinrotor.control.cascade import (
-    KP_E_M,
-    KP_E_T,
-    inner_loop,
-    mechanical_demand,
-    signed_sqrt,
-    solve_rotor_thrusts,
-)
+from twinrotor.control.cascade import KP_E_M, KP_E_T, inner_loop, mechanical_demand
 from twinrotor.model import layout as P
+from twinrotor.model.inverse import signed_sqrt, solve_rotor_thrusts
 
 KI_M_PSI, KI_M_PHI, FEEDFORWARD, REACTION_PSI, REACTION_PHI, BAND_PSI, BAND_PHI = range(6, 13)
 GAINS_SIZE = 13

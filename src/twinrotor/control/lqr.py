@@ -5,12 +5,13 @@ Augmented state z = [x - x_trim; integral of e_q], e_q = q - q*. The law (sample
     u = u_trim(q*) - K [x - x_trim(q*); z],      z <- z + dt e_q   (forward Euler)
 
 where (x_trim, u_trim)(q*) is the rest operating point at the current reference
-(``twinrotor.trim.rest_voltage`` on the nominal model, Eqs. 45, 9, 64) with the
+(``twinrotor.model.equilibrium.rest_voltage`` on the nominal model, Eqs. 45, 9, 64) with the
 reference rates dq* in place of zero, so the fixed gain K (designed at one point) acts on
 deviations from a trim scheduled along the reference. Anti-windup: conditional
 integration, the integrators hold while either voltage is saturated.
 
-Gains vector: K (2 x 8, row-major). Internal state ``cstate``: [z_psi, z_phi, ...].
+Gains vector: K (2 x 8, row-major). Internal state ``cstate``: the integrators z_psi,
+z_phi from slot ``S_INTEGRAL``.
 The design (Python, at configuration time) is :func:`design_lqr`.
 """
 
@@ -20,17 +21,19 @@ import numpy as np
 from numba import njit
 
 from twinrotor.model import layout as P
-from twinrotor.trim import rest_voltage
+from twinrotor.model.equilibrium import rest_voltage
 
 N_AUG = 8
 GAINS_SIZE = 2 * N_AUG
+S_INTEGRAL = 0  # cstate slots: z_psi, z_phi
+STATE_SLOTS = 2
 
 
 @njit(cache=True)
 def lqr_law(x, ref, gains, p, cstate, dt: float, diag):
     """u = u_trim - K [x - x_trim; z] with conditional integration: (u_m, u_t, status)."""
     trim_out = np.empty(4)
-    status = rest_voltage(ref[0], ref[1], p, np.zeros(6), trim_out)
+    status = rest_voltage(ref[0], ref[1], p, trim_out)
     dev = np.empty(N_AUG)
     dev[0] = x[0] - ref[0]
     dev[1] = x[1] - ref[1]
@@ -38,16 +41,16 @@ def lqr_law(x, ref, gains, p, cstate, dt: float, diag):
     dev[3] = x[3] - ref[3]
     dev[4] = x[4] - trim_out[0]
     dev[5] = x[5] - trim_out[1]
-    dev[6] = cstate[0]
-    dev[7] = cstate[1]
+    dev[6] = cstate[S_INTEGRAL]
+    dev[7] = cstate[S_INTEGRAL + 1]
     u_m, u_t = trim_out[2], trim_out[3]
     for j in range(N_AUG):
         u_m -= gains[j] * dev[j]
         u_t -= gains[N_AUG + j] * dev[j]
     u_max = p[P.u_max]
     if abs(u_m) < u_max and abs(u_t) < u_max:
-        cstate[0] += dt * dev[0]
-        cstate[1] += dt * dev[1]
+        cstate[S_INTEGRAL] += dt * dev[0]
+        cstate[S_INTEGRAL + 1] += dt * dev[1]
     diag[0], diag[1] = trim_out[0], trim_out[1]
     diag[2], diag[3] = np.nan, np.nan
     return u_m, u_t, status

@@ -12,7 +12,7 @@ Timing of period k, from t_k = k dt to t_{k+1}:
    sensors report of the true state x(t_k): Gaussian noise on psi, phi and both rotor
    speeds, then encoder quantization of psi and phi (round to the nearest count);
 2. the controller maps (t_k, measured state, reference) to a raw command;
-3. ``actuate_and_advance`` (or ``held_command`` then ``record_and_advance``): the command enters a delay line of ``delay_steps`` periods
+3. ``actuate_and_advance``: the command enters a delay line of ``delay_steps`` periods
    (0 V before the first one comes out), is saturated at +-u_max, the record row of
    sample k is written (true state, reference, diagnostics, applied voltage), a random
    disturbance torque is drawn if asked for, and the plant makes ``substeps`` classic
@@ -21,6 +21,9 @@ Timing of period k, from t_k = k dt to t_{k+1}:
 Random draws (noise, then the torque) come from numba's generator, seeded once per run,
 in this fixed order, so a run is reproducible from its seed whichever loop drives it.
 
+``closed_loop_period`` is steps 1-3 with a compiled controller; ``held_command`` is
+steps 1-2 plus the delay line (for references that integrate the hold themselves); the
+Python-controller path calls ``sense``, the controller, then ``actuate_and_advance``.
 The scratch buffers of a run come from ``new_scratch``; their positions are named by
 ``SCRATCH_*`` below.
 """

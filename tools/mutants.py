@@ -1,0 +1,115 @@
+"""A small mutation check: apply deliberate bugs one at a time and expect the tests to fail.
+
+Each mutant is one textual change to one source file (a delay one sample off, a floor for
+a round, a sign, a threshold...). For each, the source tree is copied to a temporary
+folder, the change applied there (the checkout is never modified), and the test suite
+run against the copy (``PYTHONPATH`` first, a fresh numba cache), stopping at the first
+failure. A mutant that no test kills is reported as surviving.
+
+    python tools/mutants.py              # all mutants, the whole suite each (-x)
+    python tools/mutants.py --list       # what each mutant changes
+    python tools/mutants.py -k delay     # the mutants whose name contains 'delay'
+    python tools/mutants.py --tests tests/test_loop_semantics.py   # a faster subset
+
+Exit code 0 when every mutant was killed, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    path: str  # relative to src/twinrotor
+    old: str
+    new: str
+
+
+MUTANTS = (
+    # the six bugs of issue 10, each of which once slipped through the whole suite
+    Mutant("delay-one-sample-off", "simulation/step.py", "    if k < d:\n", "    if k <= d:\n"),
+    Mutant("quantizer-floor", "simulation/step.py",
+           "math.floor(value / resolution + 0.5)", "math.floor(value / resolution)"),
+    Mutant("cascade-plus-band-doubled", "control/cascade_plus.py",
+           "if abs(e) < gains[BAND_PSI + a]:", "if abs(e) < 2.0 * gains[BAND_PSI + a]:"),
+    Mutant("cascade-plus-feedforward-sign", "control/cascade_plus.py",
+           "ff_m = (wr_m - cstate[2]) / dt", "ff_m = -(wr_m - cstate[2]) / dt"),
+    Mutant("pid-filter-coefficient", "control/pid.py",
+           "alpha = tf / (tf + dt)", "alpha = dt / (tf + dt)"),
+    Mutant("noise-axes-swapped", "simulation/step.py",
+           "xm[0] += opts[OPT_NOISE_PSI] * np.random.standard_normal()\n"
+           "        xm[1] += opts[OPT_NOISE_PHI] * np.random.standard_normal()",
+           "xm[0] += opts[OPT_NOISE_PHI] * np.random.standard_normal()\n"
+           "        xm[1] += opts[OPT_NOISE_PSI] * np.random.standard_normal()"),
+    # more of the same kind
+    Mutant("cascade-plus-windup-limit-doubled", "control/cascade_plus.py",
+           "if abs(u_m) < u_max and abs(u_t) < u_max:",
+           "if abs(u_m) < 2.0 * u_max and abs(u_t) < 2.0 * u_max:"),
+    Mutant("lqr-integrates-while-saturated", "control/lqr.py",
+           "if abs(u_m) < u_max and abs(u_t) < u_max:", "if True:"),
+    Mutant("disturbance-torque-axes-swapped", "simulation/step.py",
+           "    tau_psi = opts[OPT_TAU_PSI]\n    tau_phi = opts[OPT_TAU_PHI]\n",
+           "    tau_psi = opts[OPT_TAU_PHI]\n    tau_phi = opts[OPT_TAU_PSI]\n"),
+    Mutant("settled-metrics-strict", "simulation/online_metrics.py",
+           "if t >= settle:", "if t > settle:"),
+    Mutant("rk4-weights", "model/plant.py",
+           "(k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])",
+           "(k1[i] + 2.0 * k2[i] + k3[i] + 2.0 * k4[i])"),
+    Mutant("cable-sign", "model/mechanical.py", "(phi - p[P.phi_0])", "(p[P.phi_0] - phi)"),
+)
+
+
+def _run_mutant(mutant: Mutant, tests: list[str]) -> tuple[bool, float, str]:
+    with tempfile.TemporaryDirectory(prefix="twinrotor-mutant-") as tmp:
+        tree = Path(tmp)
+        shutil.copytree(ROOT / "src", tree / "src")
+        target = tree / "src" / "twinrotor" / mutant.path
+        text = target.read_text()
+        if text.count(mutant.old) != 1:
+            raise SystemExit(f"mutant {mutant.name}: the text to change occurs "
+                             f"{text.count(mutant.old)} times in {mutant.path}, expected once")
+        target.write_text(text.replace(mutant.old, mutant.new))
+        env = dict(os.environ, PYTHONPATH=str(tree / "src"), NUMBA_CACHE_DIR=str(tree / "cache"))
+        start = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
+                               *tests], cwd=ROOT, env=env, capture_output=True, text=True)
+        failed = [line for line in proc.stdout.splitlines() if line.startswith("FAILED")]
+        return proc.returncode != 0, time.perf_counter() - start, failed[0] if failed else ""
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("-k", default="", help="run only mutants whose name contains this")
+    parser.add_argument("--tests", nargs="*", default=["tests"],
+                        help="test files or folders to run (default: the whole suite)")
+    parser.add_argument("--list", action="store_true", help="list the mutants and exit")
+    args = parser.parse_args(argv)
+    chosen = [m for m in MUTANTS if args.k in m.name]
+    if args.list:
+        for m in chosen:
+            print(f"{m.name:36} {m.path}: {m.old.strip()!r} -> {m.new.strip()!r}")
+        return 0
+    killed = 0
+    for m in chosen:
+        dead, seconds, by = _run_mutant(m, args.tests)
+        killed += dead
+        verdict = f"killed by {by.removeprefix('FAILED ')}" if dead else "SURVIVED"
+        print(f"{m.name:36} {seconds:6.1f} s  {verdict}", flush=True)
+    print(f"mutation score: {killed}/{len(chosen)} killed")
+    return 0 if killed == len(chosen) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
