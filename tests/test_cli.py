@@ -78,10 +78,18 @@ def test_resolved_config_repeats_the_run_exactly(run_60s, tmp_path):
 
 BAD_CONFIGS = {
     "unknown key": ("[simulation]\nduraton = 5.0\n", r"unknown key 'duraton' in \[simulation\]"),
-    "negative duration": ("[simulation]\nduration = -1.0\n", r"duration must be positive"),
+    "negative duration": ("[simulation]\nduration = -1.0\n",
+                          r"\[simulation\] duration = -1.0: expected a number > 0"),
     "dt > duration": ("[simulation]\nduration = 0.01\ndt = 0.1\n", r"dt = 0.1 s is longer"),
-    "gain length": ("[controller]\nkp_e = [1.0, 2.0, 3.0]\n", r"gain 'kp_e' must have 2"),
-    "wrong type": ("[simulation]\ndt = \"fast\"\n", r"dt must be a number, got 'fast'"),
+    "gain length": ("[controller]\nkp_e = [1.0, 2.0, 3.0]\n",
+                    r"\[controller\] kp_e = \[1.0, 2.0, 3.0\]: expected a list of length 2"),
+    "negative gain": ("[controller]\nkp_e = [1.0, -2.0]\n", r"gain 'kp_e' must be positive"),
+    "wrong type": ("[simulation]\ndt = \"fast\"\n",
+                   r"\[simulation\] dt = 'fast': expected a number, got a string"),
+    "not finite": ("[initial]\npsi = nan\n", r"\[initial\] psi must be finite, got nan"),
+    "bad preset": ("[model]\npreset = \"papr\"\n",
+                   r"preset = 'papr': invalid enum value 'papr' "
+                   r"\(known: paper, paper-as-printed\)"),
     "unknown parameter": ("[model.parameters]\nk_t = 1.0\n", r"unknown parameter 'k_t'"),
     "unknown table": ("[simulaton]\nduration = 1.0\n", r"unknown table \[simulaton\]"),
     "unknown reference": ("[reference]\nkind = \"square\"\n", r"kind = 'square' is unknown"),
@@ -106,7 +114,7 @@ def test_bad_config_gives_one_clear_line_and_no_folder(case, tmp_path, capsys):
 @pytest.mark.parametrize(
     ("args", "pattern"),
     [
-        (["--duration", "-5"], "duration must be positive"),
+        (["--duration", "-5"], "duration = -5.0: expected a number > 0"),
         (["--duration", "0.01", "--dt", "0.1"], "longer than duration"),
         (["--config", "missing.toml"], "not found"),
     ],
@@ -126,7 +134,7 @@ def test_real_process_exit_code_on_bad_input(tmp_path):
     )  # fmt: skip
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "twinrotor: error: [simulation] duration must be positive, got -1.0"
+        "twinrotor: error: [simulation] duration = -1.0: expected a number > 0.0"
     ]
 
 

@@ -1,55 +1,61 @@
 """Run configuration: TOML <-> validated, immutable objects, with errors that name the key.
 
-Schema (every table and key optional; defaults give the paper's Section 4 scenario)::
-
-    [model]
-    preset = "paper"            # or "paper-as-printed"
-    [model.parameters]          # plant overrides by name, e.g. k_um = 8.0
-    [simulation]
-    duration = 400.0            # s
-    dt = 0.001                  # s, controller period (zero-order hold)
-    substeps = 1                # RK4 steps per controller period
-    settle_time = 10.0          # s, start of the "settled" metrics
-    band = 0.01                 # rad, tolerance band of t_enter / t_settle
-    seed = 0                    # seed of noise and random disturbances
-    [initial]                   # psi, phi, dpsi, dphi, omega_m, omega_t; the rest are 0
-    [controller]
-    kind = "cascade"            # a name of twinrotor.control.designs.CONTROLLERS
-    kp_e = [10.5, 6.2]          # ... the design's own fields
-    [controller.parameters]     # the controller's model, if not the plant's
-    [reference]
-    kind = "paper"              # "paper" | "constant" | "step" | "multisine"
-    [sensors]                   # noise_psi, noise_phi, noise_omega (std), resolution_psi,
-                                # resolution_phi (encoder quantization, rad)
-    [actuators]                 # delay (s, a whole number of controller periods)
-    [disturbance]               # torque_psi, torque_phi (N m), torque_std (N m, per period)
+The tables and their keys are declared once, in ``twinrotor.config_tables`` (the
+README's key table and the JSON Schema ``docs/twinrotor-config.schema.json`` are
+generated from there). This module turns tables into a :class:`SimulationConfig` and
+back: :func:`from_dict` validates each table against its declaration (msgspec) and then
+the rules that span tables (dt divides the duration and the delay, the initial angles
+lie within the stops); :meth:`SimulationConfig.to_dict` writes the tables from the
+objects, so a config changed in Python is written as it is.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from twinrotor._checks import STATE_NAMES
+from twinrotor.config_tables import (
+    CONTROLLER_MODEL_KEYS,
+    DEFAULT_CONTROLLER,
+    DEFAULT_REFERENCE,
+    REFERENCE_KINDS,
+    TABLES,
+    ActuatorsTable,
+    DisturbanceTable,
+    InitialTable,
+    ModelTable,
+    PaperTable,
+    SensorsTable,
+    SimulationTable,
+    keys_of,
+)
 from twinrotor.control.base import ControllerDesign
 from twinrotor.control.designs import CONTROLLERS, CascadeController
 from twinrotor.parameters import ParameterError, Parameters, get_preset
-from twinrotor.references import (
-    ConstantReference,
-    MultisineReference,
-    PaperReference,
-    Reference,
-    StepReference,
-)
+from twinrotor.references import PaperReference, Reference
 from twinrotor.simulation import layout as L
 
-__all__ = ["ConfigError", "SimulationConfig", "SimulationOptions", "load_config"]
+__all__ = [
+    "ConfigError",
+    "SimulationConfig",
+    "SimulationOptions",
+    "from_dict",
+    "load_config",
+    "read_toml",
+]
+
+#: tables a file may hold besides the declared ones
+OTHER_TABLES = ("controller", "reference", "montecarlo")
 
 
 class ConfigError(ValueError):
@@ -58,7 +64,9 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class SimulationOptions:
-    """Sensor, actuator and disturbance options of a run (all off by default)."""
+    """Sensor, actuator and disturbance options of a run (all off by default); the
+    fields are the keys of ``[sensors]``, ``[disturbance]`` and the metric keys of
+    ``[simulation]``, plus the delay in controller periods."""
 
     noise_psi: float = 0.0  # rad, std of additive Gaussian noise on psi
     noise_phi: float = 0.0  # rad
@@ -96,6 +104,9 @@ class SimulationOptions:
         return v
 
 
+_OPTION_KEYS = {f.name for f in dataclasses.fields(SimulationOptions)}
+
+
 @dataclass(frozen=True)
 class SimulationConfig:
     """Everything one run needs; ``to_toml()`` writes it back so a run can be repeated."""
@@ -103,13 +114,9 @@ class SimulationConfig:
     params: Parameters = field(default_factory=Parameters)
     preset: str = "paper"
     controller: ControllerDesign = field(default_factory=CascadeController)
-    controller_table: dict[str, Any] = field(
-        default_factory=lambda: {"kind": "cascade"}, compare=False
-    )  # as read; to_dict() writes the design itself
     reference: Reference = field(default_factory=PaperReference)
-    reference_table: dict[str, Any] = field(
-        default_factory=lambda: {"kind": "paper"}, compare=False
-    )  # as read, written back when it still describes ``reference``
+    reference_table: Any = field(default_factory=PaperTable, compare=False)
+    # the [reference] table as read, written back while it still describes ``reference``
     initial_state: tuple[float, ...] = (0.0,) * 6
     duration: float = 400.0
     dt: float = 1e-3
@@ -120,18 +127,40 @@ class SimulationConfig:
     def n_steps(self) -> int:
         return round(self.duration / self.dt)
 
+    def tables(self) -> dict[str, Any]:
+        """The declared tables (``config_tables.TABLES``) that describe this config."""
+        preset, overrides = _as_preset_and_overrides(self.params, self.preset)
+        out: dict[str, Any] = {
+            "model": ModelTable(preset=preset, parameters=overrides),
+            "initial": InitialTable(*self.initial_state),
+            "actuators": ActuatorsTable(delay=self.options.delay_steps * self.dt),
+        }
+        for name in ("simulation", "sensors", "disturbance"):
+            table = TABLES[name]
+            out[name] = table(**{f.name: self._value(f.name) for f in keys_of(table)})
+        return {name: out[name] for name in TABLES}
+
+    def _value(self, name: str) -> Any:
+        return getattr(self.options if name in _OPTION_KEYS else self, name)
+
     def replace(self, **changes: Any) -> SimulationConfig:
-        """A copy with top-level fields changed, re-validated."""
+        """A copy with keys changed by name (``duration``, ``dt``, ``preset``, any key of
+        the declared tables), validated as a file would be."""
         changes = {k: v for k, v in changes.items() if v is not None}
-        data = self.to_dict()
-        for key in ("duration", "dt", "substeps"):
-            if key in changes:
-                data["simulation"][key] = changes.pop(key)
-        if "preset" in changes:
-            data["model"]["preset"] = changes.pop("preset")
+        tables = self.tables()
+        for name, table in tables.items():
+            mine = {k: changes.pop(k) for k in [f.name for f in keys_of(type(table))]
+                    if k in changes}
+            if mine:
+                data = _plain(dataclasses.asdict(table)) | mine
+                tables[name] = _validated(name, type(table), data)
         if changes:
-            raise ConfigError(f"cannot replace {', '.join(changes)}")
-        return from_dict(data)
+            raise ConfigError(f"cannot replace {', '.join(changes)}: not a configuration key")
+        controller = self.controller
+        params = _plant(tables["model"])
+        if controller.params == self.params and params != self.params:
+            controller = dataclasses.replace(controller, params=params)
+        return _build(tables, controller, self.reference_table, self.reference)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration as TOML-ready nested tables.
@@ -139,37 +168,16 @@ class SimulationConfig:
         Built from the objects themselves (parameters, controller, reference), so a config
         changed with ``dataclasses.replace`` is written as it is, not as it was read.
         """
-        o = self.options
-        preset, overrides = _as_preset_and_overrides(self.params, self.preset)
+        data = {name: _plain(dataclasses.asdict(t)) for name, t in self.tables().items()}
         controller = self.controller.to_table()
         if self.controller.params != self.params:
             c_preset, c_overrides = _as_preset_and_overrides(self.controller.params, "paper")
             controller |= {"preset": c_preset, "parameters": c_overrides}
-        try:
-            table_matches = _reference(dict(self.reference_table)) == self.reference
-        except ConfigError:
-            table_matches = False
-        reference = self.reference_table if table_matches else _reference_table(self.reference)
-        return {
-            "model": {"preset": preset, "parameters": overrides},
-            "simulation": {
-                "duration": self.duration, "dt": self.dt, "substeps": self.substeps,
-                "settle_time": o.settle_time, "band": o.band, "seed": o.seed,
-            },
-            "initial": dict(zip(STATE_NAMES, self.initial_state, strict=True)),
-            "controller": _plain(controller),
-            "reference": _plain(reference),
-            "sensors": {
-                "noise_psi": o.noise_psi, "noise_phi": o.noise_phi,
-                "noise_omega": o.noise_omega, "resolution_psi": o.resolution_psi,
-                "resolution_phi": o.resolution_phi,
-            },
-            "actuators": {"delay": o.delay_steps * self.dt},
-            "disturbance": {
-                "torque_psi": o.torque_psi, "torque_phi": o.torque_phi,
-                "torque_std": o.torque_std,
-            },
-        }  # fmt: skip
+        data["controller"] = _plain(controller)
+        data["reference"] = _plain(_reference_dict(self.reference_table, self.reference))
+        order = ("model", "simulation", "initial", "controller", "reference", "sensors",
+                 "actuators", "disturbance")
+        return {name: data[name] for name in order}
 
     def to_toml(self) -> str:
         import tomli_w
@@ -185,10 +193,21 @@ def _as_preset_and_overrides(params: Parameters, preset: str) -> tuple[str, dict
     return preset, {k: v for k, v in params.to_dict().items() if v != base[k]}
 
 
-def _reference_table(reference: Reference) -> dict[str, Any]:
-    fields_ = {f.name: getattr(reference, f.name) for f in dataclasses.fields(reference) if f.init}
-    kind = "step" if isinstance(reference, StepReference) else "multisine"
-    return {"kind": kind, **fields_}
+def _reference_dict(table: Any, reference: Reference) -> dict[str, Any]:
+    """The ``[reference]`` table: the one read if it still gives ``reference``, else the
+    reference object's own fields under its kind."""
+    kind = _reference_kind(table)
+    if _to_reference(table) != reference:
+        table, kind = reference, _reference_kind(reference)
+    return {"kind": kind, **{f.name: getattr(table, f.name) for f in keys_of(type(table))}}
+
+
+def _reference_kind(table: Any) -> str:
+    return next(k for k, cls in REFERENCE_KINDS.items() if isinstance(table, cls))
+
+
+def _to_reference(table: Any) -> Reference:
+    return table if isinstance(table, Reference) else table.to_reference()
 
 
 def _plain(table: dict[str, Any]) -> dict[str, Any]:
@@ -204,27 +223,6 @@ def _plain(table: dict[str, Any]) -> dict[str, Any]:
 
 
 # -- parsing -----------------------------------------------------------------------------
-
-_TABLES = {
-    "model": {"preset", "parameters"},
-    "simulation": {"duration", "dt", "substeps", "settle_time", "band", "seed"},
-    "initial": set(STATE_NAMES),
-    "controller": None,  # checked against the design's fields
-    "reference": None,  # checked per kind
-    "sensors": {"noise_psi", "noise_phi", "noise_omega", "resolution_psi", "resolution_phi"},
-    "actuators": {"delay"},
-    "disturbance": {"torque_psi", "torque_phi", "torque_std"},
-    "montecarlo": None,  # a study's table (twinrotor.montecarlo); a single run ignores it
-}
-
-_REFERENCE_KEYS = {
-    "paper": set(),
-    "constant": {"psi", "phi"},
-    "step": {f.name for f in dataclasses.fields(StepReference) if f.init},
-    "multisine": {"psi_offset", "phi_offset", "psi_sines", "phi_sines"},
-}
-
-
 def read_toml(path: Path) -> dict[str, Any]:
     """The tables of a TOML file, or a ConfigError naming the file."""
     try:
@@ -232,8 +230,12 @@ def read_toml(path: Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {str(path)!r} is a folder, not a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read config file {str(path)!r}: {exc}") from None
 
 
 def load_config(path: str | Path) -> SimulationConfig:
@@ -246,166 +248,158 @@ def load_config(path: str | Path) -> SimulationConfig:
         raise ConfigError(f"{path}: {exc}") from None
 
 
-def _number(table: str, key: str, value: Any, *, positive: bool = False,
-            non_negative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"[{table}] {key} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ConfigError(f"[{table}] {key} must be finite, got {value!r}")
-    if positive and value <= 0:
-        raise ConfigError(f"[{table}] {key} must be positive, got {value!r}")
-    if non_negative and value < 0:
-        raise ConfigError(f"[{table}] {key} must be >= 0, got {value!r}")
-    return value
+_WORDS = {"`float`": "a number", "`int`": "an integer", "`array`": "a list", "`str`": "a string",
+          "`bool`": "true or false", "`object`": "a table"}
+_AT = re.compile(r"^(?P<text>.*) - at `\$(?P<path>[^`]*)`$", re.S)
 
 
-def _integer(table: str, key: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigError(f"[{table}] {key} must be an integer >= {minimum}, got {value!r}")
-    return value
+def _lookup(data: Any, path: str) -> Any:
+    for part in re.findall(r"\.([^.\[]+)|\[(\d+)\]", path):
+        name, index = part
+        try:
+            data = data[name] if name else data[int(index)]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return data
 
 
-def _check_keys(table: str, given: dict[str, Any], allowed: set[str]) -> None:
-    for key in given:
+def _table_error(table: str, cls: type, exc: msgspec.ValidationError, data: Any) -> ConfigError:
+    """A one-line message: the table, the key, the value given and what was expected."""
+    found = _AT.match(str(exc))
+    if found is None:
+        return ConfigError(f"[{table}]: {exc}")
+    path = found["path"]
+    text = found["text"]
+    for msgspec_word, word in _WORDS.items():
+        text = text.replace(msgspec_word, word)
+    text = text.replace("`", "")
+    text = text[0].lower() + text[1:]
+    top = path.lstrip(".").split(".")[0].split("[")[0]
+    hint = typing.get_type_hints(cls, include_extras=True).get(top)
+    base = typing.get_args(hint)[0] if typing.get_origin(hint) is typing.Annotated else hint
+    if typing.get_origin(base) is typing.Literal:
+        text += f" (known: {', '.join(map(str, typing.get_args(base)))})"
+    return ConfigError(f"[{table}] {path.lstrip('.')} = {_lookup(data, path)!r}: {text}")
+
+
+def _validated(table: str, cls: type, data: Any) -> Any:
+    """``data`` checked against the declaration ``cls``: keys, types, bounds, finiteness."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"[{table}] must be a table, got {data!r}")
+    allowed = [f.name for f in keys_of(cls)]
+    for key in data:
         if key not in allowed:
             known = ", ".join(sorted(allowed)) or "none"
             raise ConfigError(f"unknown key {key!r} in [{table}] (known keys: {known})")
+    try:
+        obj = msgspec.convert(data, cls)
+    except msgspec.ValidationError as exc:
+        raise _table_error(table, cls, exc, data) from None
+    for name in allowed:
+        value = getattr(obj, name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"[{table}] {name} must be finite, got {value!r}")
+    return obj
 
 
 def from_dict(data: dict[str, Any]) -> SimulationConfig:
     """Validate nested tables (as read from TOML) into a SimulationConfig."""
     if not isinstance(data, dict):
         raise ConfigError(f"configuration must be a table, got {type(data).__name__}")
-    for table, value in data.items():
-        if table not in _TABLES:
-            raise ConfigError(f"unknown table [{table}] (known: {', '.join(_TABLES)})")
-        if not isinstance(value, dict):
-            raise ConfigError(f"[{table}] must be a table, got {value!r}")
-        if _TABLES[table] is not None:
-            _check_keys(table, value, _TABLES[table])
-    data = {k: v for k, v in data.items() if k != "montecarlo"}
+    for name in data:
+        if name not in TABLES and name not in OTHER_TABLES:
+            known = ", ".join([*TABLES, *OTHER_TABLES])
+            raise ConfigError(f"unknown table [{name}] (known: {known})")
+    tables = {name: _validated(name, cls, data.get(name, {})) for name, cls in TABLES.items()}
+    plant = _plant(tables["model"])
+    controller = _controller(data.get("controller", {}), plant)
+    reference_table = _reference(data.get("reference", {}))
+    return _build(tables, controller, reference_table, _to_reference(reference_table))
 
-    model = data.get("model", {})
-    preset = model.get("preset", "paper")
-    overrides = model.get("parameters", {})
-    if not isinstance(overrides, dict):
-        raise ConfigError(f"[model.parameters] must be a table, got {overrides!r}")
+
+def _plant(model: ModelTable) -> Parameters:
     try:
-        params = get_preset(preset).with_overrides(**overrides)
+        return get_preset(model.preset).with_overrides(**model.parameters)
     except ParameterError as exc:
         raise ConfigError(f"[model]: {exc}") from None
 
-    sim = data.get("simulation", {})
-    duration = _number("simulation", "duration", sim.get("duration", 400.0), positive=True)
-    dt = _number("simulation", "dt", sim.get("dt", 1e-3), positive=True)
-    if dt > duration:
-        raise ConfigError(f"[simulation] dt = {dt!r} s is longer than duration = {duration!r} s")
-    n_steps = round(duration / dt)
-    if abs(n_steps * dt - duration) > 1e-9 * duration:
-        raise ConfigError(
-            f"[simulation] duration = {duration!r} s is not a whole number of dt = {dt!r} s"
-        )
-    substeps = _integer("simulation", "substeps", sim.get("substeps", 1), 1)
-    seed = _integer("simulation", "seed", sim.get("seed", 0), 0)
-    settle = _number("simulation", "settle_time", sim.get("settle_time", 10.0), non_negative=True)
-    band = _number("simulation", "band", sim.get("band", 0.01), positive=True)
 
-    initial = data.get("initial", {})
-    x0 = tuple(_number("initial", name, initial.get(name, 0.0)) for name in STATE_NAMES)
-    if not params.psi_min <= x0[0] <= params.psi_max:
+def _build(tables: dict[str, Any], controller: ControllerDesign, reference_table: Any,
+           reference: Reference) -> SimulationConfig:
+    """The config of validated tables, after the rules that span tables."""
+    sim: SimulationTable = tables["simulation"]
+    params = _plant(tables["model"])
+    if sim.dt > sim.duration:
         raise ConfigError(
-            f"[initial] psi = {x0[0]!r} rad is outside the stops "
-            f"[{params.psi_min}, {params.psi_max}]"
+            f"[simulation] dt = {sim.dt!r} s is longer than duration = {sim.duration!r} s"
         )
-    if not params.phi_min <= x0[1] <= params.phi_max:
+    if abs(round(sim.duration / sim.dt) * sim.dt - sim.duration) > 1e-9 * sim.duration:
+        raise ConfigError(f"[simulation] duration = {sim.duration!r} s is not a whole number "
+                          f"of dt = {sim.dt!r} s")
+    x0 = tuple(getattr(tables["initial"], name) for name in STATE_NAMES)
+    for axis, value in (("psi", x0[0]), ("phi", x0[1])):
+        low, high = getattr(params, f"{axis}_min"), getattr(params, f"{axis}_max")
+        if not low <= value <= high:
+            raise ConfigError(
+                f"[initial] {axis} = {value!r} rad is outside the stops [{low}, {high}]"
+            )
+    delay = tables["actuators"].delay
+    delay_steps = round(delay / sim.dt)
+    if abs(delay_steps * sim.dt - delay) > 1e-9:
         raise ConfigError(
-            f"[initial] phi = {x0[1]!r} rad is outside the stops "
-            f"[{params.phi_min}, {params.phi_max}]"
+            f"[actuators] delay = {delay!r} s is not a whole number of dt = {sim.dt} s"
         )
-
-    controller_table = dict(data.get("controller", {"kind": "cascade"}))
-    controller = _controller(controller_table, params)
-    reference_table = dict(data.get("reference", {"kind": "paper"}))
-    reference = _reference(reference_table)
-
-    sensors = data.get("sensors", {})
-    actuators = data.get("actuators", {})
-    delay = _number("actuators", "delay", actuators.get("delay", 0.0), non_negative=True)
-    delay_steps = round(delay / dt)
-    if abs(delay_steps * dt - delay) > 1e-9:
-        raise ConfigError(f"[actuators] delay = {delay!r} s is not a whole number of dt = {dt} s")
-    disturbance = data.get("disturbance", {})
-    options = SimulationOptions(
-        **{k: _number("sensors", k, v, non_negative=True) for k, v in sensors.items()},
-        delay_steps=delay_steps,
-        torque_psi=_number("disturbance", "torque_psi", disturbance.get("torque_psi", 0.0)),
-        torque_phi=_number("disturbance", "torque_phi", disturbance.get("torque_phi", 0.0)),
-        torque_std=_number(
-            "disturbance", "torque_std", disturbance.get("torque_std", 0.0), non_negative=True
-        ),
-        seed=seed,
-        settle_time=settle,
-        band=band,
-    )
+    sensors: SensorsTable = tables["sensors"]
+    disturbance: DisturbanceTable = tables["disturbance"]
+    values = {f.name: getattr(t, f.name) for t in (sim, sensors, disturbance)
+              for f in keys_of(type(t))}
+    options = SimulationOptions(delay_steps=delay_steps,
+                                **{k: v for k, v in values.items() if k in _OPTION_KEYS})
     return SimulationConfig(
-        params=params, preset=preset,
-        controller=controller, controller_table=controller_table,
-        reference=reference, reference_table=reference_table,
-        initial_state=x0, duration=duration, dt=dt, substeps=substeps, options=options,
+        params=params, preset=tables["model"].preset, controller=controller,
+        reference=reference, reference_table=reference_table, initial_state=x0,
+        duration=sim.duration, dt=sim.dt, substeps=sim.substeps, options=options,
     )  # fmt: skip
 
 
-def _controller(table: dict[str, Any], plant: Parameters) -> ControllerDesign:
-    kind = table.get("kind", "cascade")
-    table["kind"] = kind
-    if kind not in CONTROLLERS:
+def _controller(table: Any, plant: Parameters) -> ControllerDesign:
+    if not isinstance(table, dict):
+        raise ConfigError(f"[controller] must be a table, got {table!r}")
+    kind = table.get("kind", DEFAULT_CONTROLLER)
+    if not isinstance(kind, str) or kind not in CONTROLLERS:
         raise ConfigError(
             f"[controller] kind = {kind!r} is unknown (known: {', '.join(CONTROLLERS)})"
         )
     design = CONTROLLERS[kind]
-    allowed = {f.name for f in dataclasses.fields(design) if f.init and f.name != "params"}
-    _check_keys("controller", table, allowed | {"kind", "preset", "parameters"})
+    gains = {k: v for k, v in table.items() if k not in ("kind", *CONTROLLER_MODEL_KEYS)}
+    model = {k: v for k, v in table.items() if k in CONTROLLER_MODEL_KEYS}
     ctrl_params = plant
-    if "preset" in table or "parameters" in table:
+    if model:
+        model_table = _validated("controller", ModelTable, model)
         try:
-            ctrl_params = get_preset(table.get("preset", "paper")).with_overrides(
-                **table.get("parameters", {})
-            )
+            ctrl_params = get_preset(model_table.preset).with_overrides(**model_table.parameters)
         except ParameterError as exc:
             raise ConfigError(f"[controller.parameters]: {exc}") from None
-    kwargs = {k: v for k, v in table.items() if k in allowed}
     try:
-        return design(params=ctrl_params, **kwargs)
+        return dataclasses.replace(_validated("controller", design, gains), params=ctrl_params)
+    except ConfigError as exc:
+        if "unknown key" in str(exc):
+            known = ", ".join(sorted([*(f.name for f in keys_of(design)), "kind",
+                                      *CONTROLLER_MODEL_KEYS]))
+            raise ConfigError(f"{str(exc).split(' (known')[0]} (known keys: {known})") from None
+        raise
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"[controller]: {exc}") from None
 
 
-def _reference(table: dict[str, Any]) -> Reference:
-    kind = table.get("kind", "paper")
-    table["kind"] = kind
-    if kind not in _REFERENCE_KEYS:
+def _reference(table: Any) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"[reference] must be a table, got {table!r}")
+    kind = table.get("kind", DEFAULT_REFERENCE)
+    if not isinstance(kind, str) or kind not in REFERENCE_KINDS:
         raise ConfigError(
-            f"[reference] kind = {kind!r} is unknown (known: {', '.join(_REFERENCE_KEYS)})"
+            f"[reference] kind = {kind!r} is unknown (known: {', '.join(REFERENCE_KINDS)})"
         )
-    _check_keys("reference", table, _REFERENCE_KEYS[kind] | {"kind"})
     args = {k: v for k, v in table.items() if k != "kind"}
-    try:
-        if kind == "paper":
-            return PaperReference()
-        if kind == "constant":
-            return ConstantReference(
-                _number("reference", "psi", args.get("psi", 0.0)),
-                _number("reference", "phi", args.get("phi", 0.0)),
-            )
-        if kind == "step":
-            return StepReference(**{k: _number("reference", k, v) for k, v in args.items()})
-        return MultisineReference(
-            psi_offset=_number("reference", "psi_offset", args.get("psi_offset", 0.0)),
-            phi_offset=_number("reference", "phi_offset", args.get("phi_offset", 0.0)),
-            psi_sines=tuple(args.get("psi_sines", ())),
-            phi_sines=tuple(args.get("phi_sines", ())),
-        )
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"[reference]: {exc}") from None
+    return _validated("reference", REFERENCE_KINDS[kind], args)
 

@@ -21,9 +21,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 from numba import njit
+
+from twinrotor._schema import key
 
 __all__ = [
     "MAX_SINES",
@@ -165,10 +168,13 @@ def _check_sines(sines: Sequence[Sequence[float]], axis: str) -> tuple[Sine, ...
 class MultisineReference(Reference):
     """q*(t) = offset + sum a sin(w t + phase) per axis; terms are (a rad, w rad/s, phase rad)."""
 
-    psi_offset: float = 0.0
-    phi_offset: float = 0.0
-    psi_sines: tuple[Sine, ...] = field(default=())
-    phi_sines: tuple[Sine, ...] = field(default=())
+    psi_offset: Annotated[float, key("pitch offset", "rad")] = 0.0
+    phi_offset: Annotated[float, key("yaw offset", "rad")] = 0.0
+    psi_sines: Annotated[tuple[tuple[float, ...], ...], key(
+        f"pitch terms [amplitude rad, frequency rad/s, phase rad (optional)], at most "
+        f"{MAX_SINES}")] = field(default=())
+    phi_sines: Annotated[tuple[tuple[float, ...], ...], key(
+        "yaw terms, as psi_sines")] = field(default=())
     kind: int = field(default=MULTISINE, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -214,14 +220,14 @@ class StepReference(Reference):
     """Smoothed steps per axis: from ``*_start`` to ``*_end`` (rad), starting at ``*_time``
     (s), rising over ``*_rise`` seconds along the quintic 10 s^3 - 15 s^4 + 6 s^5."""
 
-    psi_start: float = 0.0
-    psi_end: float = 0.0
-    psi_time: float = 0.0
-    psi_rise: float = 1.0
-    phi_start: float = 0.0
-    phi_end: float = 0.0
-    phi_time: float = 0.0
-    phi_rise: float = 1.0
+    psi_start: Annotated[float, key("pitch before the step", "rad")] = 0.0
+    psi_end: Annotated[float, key("pitch after the step", "rad")] = 0.0
+    psi_time: Annotated[float, key("start of the pitch step", "s")] = 0.0
+    psi_rise: Annotated[float, key("rise time of the pitch step", "s", gt=0)] = 1.0
+    phi_start: Annotated[float, key("yaw before the step", "rad")] = 0.0
+    phi_end: Annotated[float, key("yaw after the step", "rad")] = 0.0
+    phi_time: Annotated[float, key("start of the yaw step", "s")] = 0.0
+    phi_rise: Annotated[float, key("rise time of the yaw step", "s", gt=0)] = 1.0
     kind: int = field(default=STEP, init=False, repr=False)
 
     def __post_init__(self) -> None:

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
 import numpy as np
 
+from twinrotor._schema import key
 from twinrotor.control import dispatch
 from twinrotor.control.base import ControllerDesign
 
@@ -33,9 +34,11 @@ class CascadeController(ControllerDesign):
     ``kp_e`` = K_P^e (1/s, inner loop); ``kd_m`` = K_D^m (1/s), ``kp_m`` = K_P^m (1/s^2).
     """
 
-    kp_e: Pair = (10.5, 6.2)
-    kd_m: Pair = (8.2, 3.85)
-    kp_m: Pair = (13.2, 2.205)
+    kp_e: Annotated[Pair, key("K_P^e, inner rotor-speed loop [main, tail] (Eq. 56)",
+                              "1/s")] = (10.5, 6.2)
+    kd_m: Annotated[Pair, key("K_D^m, outer loop [pitch, yaw] (Eq. 62)", "1/s")] = (8.2, 3.85)
+    kp_m: Annotated[Pair, key("K_P^m, outer loop [pitch, yaw] (Eq. 62)", "1/s^2")] = (13.2,
+                                                                                      2.205)
     kind = dispatch.CASCADE
     name = "cascade"
 
@@ -76,12 +79,13 @@ class PidController(ControllerDesign):
     ``feedforward`` adds the nominal trim voltage at q* (``twinrotor.trim``).
     """
 
-    kp: Pair = (2.0, 1.0)
-    ki: Pair = (0.5, 0.2)
-    kd: Pair = (4.0, 1.0)
-    tf: Pair = (0.02, 0.02)
-    tt: Pair = (0.5, 0.5)
-    feedforward: bool = True
+    kp: Annotated[Pair, key("proportional gain [pitch, yaw]", "V/rad")] = (2.0, 1.0)
+    ki: Annotated[Pair, key("integral gain [pitch, yaw]", "V/(rad s)")] = (0.5, 0.2)
+    kd: Annotated[Pair, key("derivative gain [pitch, yaw]", "V s/rad")] = (4.0, 1.0)
+    tf: Annotated[Pair, key("derivative filter time constant (0: measured rates)", "s")] = (
+        0.02, 0.02)
+    tt: Annotated[Pair, key("back-calculation anti-windup time constant", "s")] = (0.5, 0.5)
+    feedforward: Annotated[bool, key("add the nominal trim voltage at q*")] = True
     kind = dispatch.PID
     name = "pid"
 
@@ -118,12 +122,15 @@ class LqrController(ControllerDesign):
     linearization of ``params`` (``twinrotor.linearize``); python-control is needed then.
     """
 
-    design_point: Pair = (0.4, 0.0)
-    max_angle: Pair = (0.05, 0.05)
-    max_rate: Pair = (0.5, 0.5)
-    max_omega: Pair = (200.0, 200.0)
-    max_integral: Pair = (0.05, 0.05)
-    max_voltage: Pair = (1.0, 1.0)
+    design_point: Annotated[Pair, key("trim [psi, phi] the design linearizes at", "rad")] = (
+        0.4, 0.0)
+    max_angle: Annotated[Pair, key("Bryson scale of the angle errors", "rad")] = (0.05, 0.05)
+    max_rate: Annotated[Pair, key("Bryson scale of the rate errors", "rad/s")] = (0.5, 0.5)
+    max_omega: Annotated[Pair, key("Bryson scale of the rotor-speed deviations",
+                                   "rad/s")] = (200.0, 200.0)
+    max_integral: Annotated[Pair, key("Bryson scale of the error integrals", "rad s")] = (
+        0.05, 0.05)
+    max_voltage: Annotated[Pair, key("Bryson scale of the voltages", "V")] = (1.0, 1.0)
     kind = dispatch.LQR
     name = "lqr"
 
@@ -168,10 +175,13 @@ class CascadePlusController(CascadeController):
     error beyond which an axis stops integrating.
     """
 
-    ki_m: Pair = (4.0, 0.5)
-    feedforward: bool = True
-    reaction: tuple[bool, bool] = (True, False)
-    integral_band: Pair = (0.1, 0.1)
+    ki_m: Annotated[Pair, key("K_I^m, integral of e_q [pitch, yaw]; below kd_m * kp_m",
+                              "1/s^3")] = (4.0, 0.5)
+    feedforward: Annotated[bool, key("add the omega_dot* feed-forward")] = True
+    reaction: Annotated[tuple[bool, bool], key(
+        "compensate the reaction torques [pitch: k_gt term, yaw: k_gm term]")] = (True, False)
+    integral_band: Annotated[Pair, key("error beyond which an axis stops integrating",
+                                       "rad")] = (0.1, 0.1)
     kind = dispatch.CASCADE_PLUS
     name = "cascade-plus"
 

@@ -1,0 +1,244 @@
+"""The tables of a run configuration, each declared once: typed keys, defaults, bounds,
+units and a doc string.
+
+Everything else about the configuration is derived from these declarations: parsing and
+validation (``twinrotor.config``, through msgspec), writing the resolved TOML, the key
+table of the README (:func:`markdown_reference`) and the JSON Schema that editors use to
+complete and check a twinrotor TOML file (:func:`json_schema`). The controller tables
+are the controller designs themselves (``control.designs``: their dataclass fields are
+the keys); the reference tables are declared here (``paper``, ``constant``) or are the
+reference dataclasses (``step``, ``multisine``).
+
+Each key is ``Annotated[type, key(doc, unit, bounds...)]``; msgspec enforces the type and
+the bounds, and the dataclass' ``__post_init__`` anything else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from twinrotor._schema import key
+from twinrotor.control.designs import CONTROLLERS
+from twinrotor.references import (
+    ConstantReference,
+    MultisineReference,
+    PaperReference,
+    Reference,
+    StepReference,
+)
+
+__all__ = [
+    "REFERENCE_KINDS",
+    "TABLES",
+    "json_schema",
+    "key",
+    "markdown_reference",
+]
+
+
+@dataclass(frozen=True)
+class ModelTable:
+    """``[model]``: the plant (Tables 1-5)."""
+
+    preset: Annotated[Literal["paper", "paper-as-printed"], key(
+        "parameter preset: 'paper' (l_T1 sign corrected, erratum of Eq. 18) or "
+        "'paper-as-printed'")] = "paper"
+    parameters: Annotated[dict[str, float], key(
+        "plant parameters overriding the preset, by the names of twinrotor.Parameters "
+        "(a table [model.parameters])")] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SimulationTable:
+    """``[simulation]``: timing, metrics and the random seed."""
+
+    duration: Annotated[float, key("simulated time", "s", gt=0)] = 400.0
+    dt: Annotated[float, key("controller period (zero-order hold)", "s", gt=0)] = 1e-3
+    substeps: Annotated[int, key("classic RK4 steps per controller period", ge=1)] = 1
+    settle_time: Annotated[float, key("start of the 'settled' metrics", "s", ge=0)] = 10.0
+    band: Annotated[float, key("tolerance band of t_enter and t_settle", "rad", gt=0)] = 0.01
+    seed: Annotated[int, key("seed of sensor noise and random torques", ge=0)] = 0
+
+
+@dataclass(frozen=True)
+class InitialTable:
+    """``[initial]``: the state at t = 0."""
+
+    psi: Annotated[float, key("pitch, within the stops", "rad")] = 0.0
+    phi: Annotated[float, key("yaw, within the stops", "rad")] = 0.0
+    dpsi: Annotated[float, key("pitch rate", "rad/s")] = 0.0
+    dphi: Annotated[float, key("yaw rate", "rad/s")] = 0.0
+    omega_m: Annotated[float, key("main rotor speed", "rad/s")] = 0.0
+    omega_t: Annotated[float, key("tail rotor speed", "rad/s")] = 0.0
+
+
+@dataclass(frozen=True)
+class SensorsTable:
+    """``[sensors]``: what the controller measures (noise, then encoder quantization)."""
+
+    noise_psi: Annotated[float, key("std of Gaussian noise on psi", "rad", ge=0)] = 0.0
+    noise_phi: Annotated[float, key("std of Gaussian noise on phi", "rad", ge=0)] = 0.0
+    noise_omega: Annotated[float, key("std of Gaussian noise on both rotor speeds", "rad/s",
+                                      ge=0)] = 0.0
+    resolution_psi: Annotated[float, key("encoder step on psi (0: exact), e.g. 2 pi / 4096",
+                                         "rad", ge=0)] = 0.0
+    resolution_phi: Annotated[float, key("encoder step on phi (0: exact)", "rad", ge=0)] = 0.0
+
+
+@dataclass(frozen=True)
+class ActuatorsTable:
+    """``[actuators]``: the path from command to motor."""
+
+    delay: Annotated[float, key("input delay, a whole number of controller periods", "s",
+                                ge=0)] = 0.0
+
+
+@dataclass(frozen=True)
+class DisturbanceTable:
+    """``[disturbance]``: torques added to the right-hand side of Eq. 45."""
+
+    torque_psi: Annotated[float, key("constant torque on pitch", "N m")] = 0.0
+    torque_phi: Annotated[float, key("constant torque on yaw", "N m")] = 0.0
+    torque_std: Annotated[float, key("std of a random torque on each axis, redrawn every "
+                                     "controller period", "N m", ge=0)] = 0.0
+
+
+@dataclass(frozen=True)
+class PaperTable:
+    """``[reference] kind = "paper"``: Eqs. 65-68."""
+
+    def to_reference(self) -> Reference:
+        return PaperReference()
+
+
+@dataclass(frozen=True)
+class ConstantTable:
+    """``[reference] kind = "constant"``: a set point."""
+
+    psi: Annotated[float, key("pitch set point", "rad")] = 0.0
+    phi: Annotated[float, key("yaw set point", "rad")] = 0.0
+
+    def to_reference(self) -> Reference:
+        return ConstantReference(self.psi, self.phi)
+
+
+#: the plain tables, by name, in the order they are written
+TABLES: dict[str, type] = {
+    "model": ModelTable,
+    "simulation": SimulationTable,
+    "initial": InitialTable,
+    "sensors": SensorsTable,
+    "actuators": ActuatorsTable,
+    "disturbance": DisturbanceTable,
+}
+#: the ``[reference]`` table by ``kind``
+REFERENCE_KINDS: dict[str, type] = {
+    "paper": PaperTable,
+    "constant": ConstantTable,
+    "step": StepReference,
+    "multisine": MultisineReference,
+}
+#: the kinds a table without ``kind`` has
+DEFAULT_CONTROLLER, DEFAULT_REFERENCE = "cascade", "paper"
+#: keys a ``[controller]`` table has besides its design's fields
+CONTROLLER_MODEL_KEYS = ("preset", "parameters")
+
+
+def keys_of(table: type) -> list[dataclasses.Field]:
+    """The keys of a declared table (its init fields; a design's ``params`` is not one)."""
+    return [f for f in dataclasses.fields(table) if f.init and f.name != "params"]
+
+
+# -- derived: JSON Schema and the README's key table ---------------------------------------
+def _properties(table: type) -> dict[str, Any]:
+    schema = msgspec.json.schema(table)
+    body = schema["$defs"][table.__name__] if "$defs" in schema else schema
+    props = {k: v for k, v in body.get("properties", {}).items()
+             if k in {f.name for f in keys_of(table)}}
+    return props
+
+
+def _kind_schema(kind: str, table: type, extra: dict[str, Any], default: str) -> dict[str, Any]:
+    props = {"kind": {"const": kind}, **_properties(table), **extra}
+    return {"type": "object", "title": kind, "description": (table.__doc__ or "").split("\n")[0],
+            "properties": props, "required": [] if kind == default else ["kind"],
+            "additionalProperties": False}
+
+
+def json_schema() -> dict[str, Any]:
+    """A JSON Schema (draft 2020-12) of a run configuration, from the declarations."""
+    model_props = _properties(ModelTable)
+    controller_model = {
+        "preset": model_props["preset"],
+        "parameters": {**model_props["parameters"],
+                       "description": "the controller's model, if not the plant's"},
+    }
+    properties: dict[str, Any] = {}
+    for name, table in TABLES.items():
+        properties[name] = {"type": "object", "description": table.__doc__.split("\n")[0],
+                            "properties": _properties(table), "additionalProperties": False}
+    properties["controller"] = {
+        "description": "``[controller]``: the law and its gains (default kind 'cascade')",
+        "oneOf": [_kind_schema(k, d, controller_model, DEFAULT_CONTROLLER)
+                  for k, d in CONTROLLERS.items()],
+    }
+    properties["reference"] = {
+        "description": "``[reference]``: the trajectory to track (default kind 'paper')",
+        "oneOf": [_kind_schema(k, t, {}, DEFAULT_REFERENCE) for k, t in REFERENCE_KINDS.items()],
+    }
+    properties["montecarlo"] = {"type": "object",
+                                "description": "a Monte Carlo study (twinrotor.montecarlo)"}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "twinrotor run configuration",
+        "type": "object",
+        "properties": properties,
+        "additionalProperties": False,
+    }
+
+
+def json_schema_text() -> str:
+    """:func:`json_schema` as the text of the committed schema file."""
+    return json.dumps(json_schema(), indent=2, sort_keys=False) + "\n"
+
+
+def _row(table: str, f: dataclasses.Field, default: Any, prop: dict[str, Any]) -> str:
+    bounds = [f"{op} {prop[k]}" for k, op in (("minimum", ">="), ("exclusiveMinimum", ">"),
+                                              ("maximum", "<="), ("exclusiveMaximum", "<"))
+              if k in prop]
+    if isinstance(default, tuple):
+        default = list(default)
+    shown = json.dumps(default) if not isinstance(default, float) else f"{default:g}"
+    return (f"| {table} | `{f.name}` | `{shown}` | {prop.get('unit', '')} | "
+            f"{', '.join(bounds)} | {prop.get('description', '')} |")
+
+
+def markdown_reference() -> str:
+    """The README's table of every key: table, key, default, unit, bounds, meaning."""
+    lines = ["| table | key | default | unit | bounds | meaning |", "|---|---|---|---|---|---|"]
+
+    def rows(label: str, table: type, instance: Any) -> None:
+        props = _properties(table)
+        for f in keys_of(table):
+            lines.append(_row(label, f, getattr(instance, f.name), props.get(f.name, {})))
+
+    for name, table in TABLES.items():
+        rows(f"`[{name}]`", table, table())
+    for kind, table in REFERENCE_KINDS.items():
+        rows(f'`[reference]` kind = "{kind}"', table, table())
+    model = _properties(ModelTable)
+    for name in CONTROLLER_MODEL_KEYS:
+        lines.append(_row("`[controller]` (any kind)", _field(ModelTable, name),
+                          getattr(ModelTable(), name), model[name]))
+    for kind, design in CONTROLLERS.items():
+        rows(f'`[controller]` kind = "{kind}"', design, design())
+    return "\n".join(lines) + "\n"
+
+
+def _field(table: type, name: str) -> dataclasses.Field:
+    return next(f for f in dataclasses.fields(table) if f.name == name)
