@@ -202,9 +202,65 @@ class CascadePlusController(CascadeController):
         return np.array(g, dtype=np.float64)
 
 
+def _positive(value: object, name: str) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name!r} must be a number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name!r} must be positive and finite, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class CascadeRobustController(CascadeController):
+    """The paper's cascade plus disturbance observers on both loops (``control.cascade_robust``).
+
+    ``observer_time`` (s): time constant of the lumped-torque observer per axis [pitch,
+    yaw] (0: off); ``rotor_observer_time`` (s): the same for the rotor-speed observer
+    [main, tail] (0: off); ``ki_m`` (1/s^3): integral of e_q (0: off; Hurwitz iff
+    kd_m * kp_m > ki_m); ``aw_gain`` (V/rad): back-calculation gain of that integrator;
+    ``torque_limit`` (N m), ``rotor_limit`` (rad/s^2), ``integral_limit`` (rad s): clamps
+    of the estimates and integrals; ``feedforward``: omega_dot* along the reference.
+    """
+
+    observer_time: Pair = (0.05, 0.05)
+    rotor_observer_time: Pair = (0.05, 0.05)
+    ki_m: Pair = (0.0, 0.0)
+    aw_gain: Pair = (1.0, 1.0)
+    torque_limit: float = 0.2
+    rotor_limit: float = 2000.0
+    integral_limit: float = 0.5
+    feedforward: bool = True
+    kind = dispatch.CASCADE_ROBUST
+    name = "cascade-robust"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("observer_time", "rotor_observer_time", "ki_m"):
+            object.__setattr__(self, name, _pair_nonneg(getattr(self, name), name))
+        object.__setattr__(self, "aw_gain", _pair(self.aw_gain, "aw_gain"))
+        for name in ("torque_limit", "rotor_limit", "integral_limit"):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
+        object.__setattr__(self, "feedforward", _flag(self.feedforward, "feedforward"))
+        for axis in range(2):
+            if self.ki_m[axis] >= self.kd_m[axis] * self.kp_m[axis]:
+                raise ValueError(
+                    f"ki_m[{axis}] = {self.ki_m[axis]} must be below kd_m * kp_m = "
+                    f"{self.kd_m[axis] * self.kp_m[axis]:.4g} for a Hurwitz error polynomial"
+                )
+
+    def gains_vector(self) -> np.ndarray:
+        g = [*super().gains_vector(), *self.observer_time, *self.rotor_observer_time,
+             *self.ki_m, *self.aw_gain, self.torque_limit, self.rotor_limit,
+             self.integral_limit, float(self.feedforward)]  # fmt: skip
+        return np.array(g, dtype=np.float64)
+
+
 CONTROLLERS: dict[str, type[ControllerDesign]] = {
     CascadeController.name: CascadeController,
     PidController.name: PidController,
     LqrController.name: LqrController,
     CascadePlusController.name: CascadePlusController,
+    CascadeRobustController.name: CascadeRobustController,
 }

@@ -13,6 +13,7 @@ from numba import njit
 
 from twinrotor.control.cascade import cascade_law
 from twinrotor.control.cascade_plus import cascade_plus_law
+from twinrotor.control.cascade_robust import N_SLOTS, cascade_robust_law
 from twinrotor.control.lqr import lqr_law
 from twinrotor.control.pid import pid_law
 
@@ -20,8 +21,9 @@ CASCADE = 0
 PID = 1
 LQR = 2
 CASCADE_PLUS = 3
+CASCADE_ROBUST = 4
 STATUS_UNKNOWN_KIND = 99
-STATE_SIZE = 8  # length of cstate every kind receives
+STATE_SIZE = max(8, N_SLOTS)  # length of cstate every kind receives (17: cascade-robust)
 DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
 
 
@@ -39,4 +41,6 @@ def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, di
         return lqr_law(x, ref, gains, p, cstate, dt, diag)
     if kind == CASCADE_PLUS:
         return cascade_plus_law(x, ref, gains, p, cstate, dt, diag)
+    if kind == CASCADE_ROBUST:
+        return cascade_robust_law(x, ref, gains, p, cstate, dt, diag)
     return 0.0, 0.0, STATUS_UNKNOWN_KIND

@@ -1,0 +1,207 @@
+"""cascade-robust: the paper's cascade (Eqs. 55-64) with disturbance observers that remove
+the offsets a model error leaves.
+
+The paper's law is a PD on an exact inversion: any torque the nominal model does not
+predict ends as a steady offset (Eq. 63). This variant keeps Eqs. 55-64 and estimates,
+each sample, what the nominal model gets wrong, on two levels:
+
+1. Mechanical disturbance observer (one per axis). Eq. 45 with the nominal model and the
+   *measured* rotor speeds leaves a lumped torque d = M q_ddot + D - E Omega (model error
+   in M, D, E, the neglected reaction torques of Eq. 53, external torques). Its raw sample,
+   by forward Euler over the last period [t_{k-1}, t_k],
+
+       d_raw = M(q_{k-1}) (q_dot_k - q_dot_{k-1}) / dt + D(q_{k-1}, q_dot_{k-1})
+               - E(q_{k-1}) Omega(omega_{k-1}),
+
+   passes a first-order low-pass, d_hat <- d_hat + a (d_raw - d_hat), a = dt / (T + dt)
+   (``observer_time`` T per axis, s), and Eq. 61 becomes
+   Omega* = E^-1 [M gamma_m + D - d_hat]. With a constant d the estimate converges to d
+   geometrically (factor 1 - a per sample) and the error obeys Eq. 63 with zero right
+   side. Because the observer reads the measured Omega, not the commanded one, a
+   saturated voltage does not corrupt it (no windup); d_hat is also clamped to
+   +-``torque_limit`` (N m).
+2. Rotor-speed disturbance observer (one per rotor). The inner loop (Eqs. 55-56) inverts
+   the nominal Eq. 9; an error in N or Gamma leaves omega != omega* in steady state, hence
+   a thrust error that item 1 does not see (it reads the actual omega). The same observer
+   on Eq. 9, with the *applied* (saturated) voltage of the last period,
+
+       d_raw,e = (omega_k - omega_{k-1}) / dt - N u_{k-1} - Gamma(omega_{k-1}),
+
+   low-passed with ``rotor_observer_time`` (s; 0 switches it off), enters Eq. 55 as
+   u = N^-1 [gamma_e - Gamma(omega) - d_hat_e], clamped to +-``rotor_limit`` (rad/s^2).
+3. Optional integral action on e_q (``ki_m``, 1/s^3; zero by default), with
+   back-calculation anti-windup: z_dot = e_q + (u - sat u) / ``aw_gain`` (V/rad) on the
+   axis's own actuator (main -> pitch, tail -> yaw), and |z| <= ``integral_limit`` (rad s).
+4. Optional omega_dot* feed-forward along the reference (erratum 6), as in cascade-plus
+   but with the Coulomb term of D left out of the differenced reference demand: sgn(q_dot*)
+   jumps at each reference velocity reversal, and its backward difference would be a
+   one-sample spike of about 2 f_c / (E11 2 omega dt), i.e. 2.8 V on u_m.
+
+Gains vector: the cascade's six (kp_e, kd_m, kp_m pairs), then the pairs observer_time,
+rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_limit and the
+feed-forward flag (``GAINS_SIZE`` entries, indices below).
+
+Internal state ``cstate`` (slots named below; zero at t = 0):
+``D_PSI, D_PHI`` torque estimates d_hat (N m); ``DE_M, DE_T`` rotor estimates
+d_hat_e (rad/s^2); ``Z_PSI, Z_PHI`` integrals of e_q (rad s); ``PSI_PREV .. OMT_PREV`` the
+measured state of the previous sample; ``UM_PREV, UT_PREV`` the applied (saturated)
+voltages of the previous sample (V); ``WRM_PREV, WRT_PREV`` the reference omega* of the
+feed-forward (rad/s); ``STARTED`` 1 once a sample has been taken.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from twinrotor.control.cascade import (
+    inner_loop,
+    mechanical_demand,
+    signed_sqrt,
+    solve_rotor_thrusts,
+)
+from twinrotor.model import layout as P
+from twinrotor.model.electrical import gamma_terms
+from twinrotor.model.mechanical import (
+    cable_and_reaction_torque,
+    coriolis_matrix,
+    friction_torque,
+    gravity_torque,
+    input_matrix,
+    mass_matrix,
+)
+
+# gains vector (after the cascade's six entries, see cascade.KP_E_M ...)
+T_OBS_PSI, T_OBS_PHI, T_ROT_M, T_ROT_T, KI_PSI, KI_PHI, AW_PSI, AW_PHI = range(6, 14)
+TORQUE_LIMIT, ROTOR_LIMIT, INTEGRAL_LIMIT, FEEDFORWARD = range(14, 18)
+GAINS_SIZE = 18
+
+# cstate slots
+D_PSI, D_PHI, DE_M, DE_T, Z_PSI, Z_PHI = range(6)
+PSI_PREV, PHI_PREV, DPSI_PREV, DPHI_PREV, OMM_PREV, OMT_PREV = range(6, 12)
+UM_PREV, UT_PREV, WRM_PREV, WRT_PREV, STARTED = range(12, 17)
+N_SLOTS = 17
+
+
+@njit(cache=True, error_model="numpy")
+def _clamp(v: float, limit: float) -> float:
+    return min(max(v, -limit), limit)
+
+
+@njit(cache=True, error_model="numpy")
+def _sign(v: float) -> float:
+    if v > 0.0:
+        return 1.0
+    if v < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _lowpass(cstate, slot: int, raw: float, tc: float, limit: float, dt: float) -> None:
+    """cstate[slot] <- clamp(cstate[slot] + dt / (tc + dt) (raw - cstate[slot])); tc = 0: off."""
+    if tc > 0.0:
+        cstate[slot] = _clamp(cstate[slot] + dt / (tc + dt) * (raw - cstate[slot]), limit)
+
+
+@njit(cache=True, error_model="numpy")
+def lumped_torque(q_prev, dq_now, dt: float, om_m: float, om_t: float, dom_m: float,
+                  dom_t: float, p):
+    """Raw lumped torque over the last period (item 1): M dq/dt + D + T_r - E Omega.
+
+    Evaluated at t_{k-1}: ``q_prev`` = [psi, phi, dpsi, dphi] and om_m, om_t (rad/s) at
+    t_{k-1}; ``dq_now`` = (dpsi, dphi) at t_k; dom_m, dom_t (rad/s^2) the measured rotor
+    accelerations over the period, for the reaction torques T_r of Eq. 53. Returns
+    (d_psi, d_phi) in N m (Eqs. 45-60).
+    """
+    psi, phi, dpsi, dphi = q_prev[0], q_prev[1], q_prev[2], q_prev[3]
+    s, c = math.sin(psi), math.cos(psi)
+    m11, m12, m22 = mass_matrix(s, c, p)
+    _, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
+    f_psi, f_phi = friction_torque(dpsi, dphi, p)
+    t_psi, t_phi = cable_and_reaction_torque(c, phi, dom_m, dom_t, p)
+    e11, e12, e21, e22 = input_matrix(c, om_m >= 0.0, om_t >= 0.0, p)
+    big_m = om_m * abs(om_m)
+    big_t = om_t * abs(om_t)
+    a_psi = (dq_now[0] - dpsi) / dt
+    a_phi = (dq_now[1] - dphi) / dt
+    d_psi = m11 * a_psi + m12 * a_phi + c12 * dphi + gravity_torque(s, c, p) + f_psi + t_psi
+    d_phi = m12 * a_psi + m22 * a_phi + c21 * dpsi + c22 * dphi + f_phi + t_phi
+    return d_psi - (e11 * big_m + e12 * big_t), d_phi - (e21 * big_m + e22 * big_t)
+
+
+@njit(cache=True, error_model="numpy")
+def _update_observers(x, gains, p, cstate, dt: float) -> None:
+    """Items 1-2: one low-pass step of each observer from the last period's data."""
+    q_prev = cstate[PSI_PREV:PSI_PREV + 4]
+    dom_m = (x[4] - cstate[OMM_PREV]) / dt
+    dom_t = (x[5] - cstate[OMT_PREV]) / dt
+    raw_psi, raw_phi = lumped_torque(q_prev, x[2:4], dt, cstate[OMM_PREV], cstate[OMT_PREV],
+                                     dom_m, dom_t, p)
+    _lowpass(cstate, D_PSI, raw_psi, gains[T_OBS_PSI], gains[TORQUE_LIMIT], dt)
+    _lowpass(cstate, D_PHI, raw_phi, gains[T_OBS_PHI], gains[TORQUE_LIMIT], dt)
+    g_m, g_t = gamma_terms(cstate[OMM_PREV], cstate[OMT_PREV], p)
+    raw_m = dom_m - p[P.n_m] * cstate[UM_PREV] - g_m
+    raw_t = dom_t - p[P.n_t] * cstate[UT_PREV] - g_t
+    _lowpass(cstate, DE_M, raw_m, gains[T_ROT_M], gains[ROTOR_LIMIT], dt)
+    _lowpass(cstate, DE_T, raw_t, gains[T_ROT_T], gains[ROTOR_LIMIT], dt)
+
+
+@njit(cache=True, error_model="numpy")
+def _feedforward(x, ref, gains, p, cstate, dt: float):
+    """Item 4: omega_dot* along the reference, Coulomb term excluded (rad/s^2 each)."""
+    xr = np.zeros(6)
+    for i in range(4):
+        xr[i] = ref[i]
+    wr_psi, wr_phi, _, _ = mechanical_demand(xr, ref, gains, p, 0.0, 0.0)
+    wr_psi -= p[P.f_cpsi] * _sign(ref[2])
+    wr_phi -= p[P.f_cphi] * _sign(ref[3])
+    omr_m, omr_t, _ = solve_rotor_thrusts(ref[0], wr_psi, wr_phi, x[4], x[5], p)
+    wr_m, wr_t = signed_sqrt(omr_m), signed_sqrt(omr_t)
+    ff_m, ff_t = 0.0, 0.0
+    if cstate[STARTED] != 0.0:
+        ff_m = (wr_m - cstate[WRM_PREV]) / dt
+        ff_t = (wr_t - cstate[WRT_PREV]) / dt
+    cstate[WRM_PREV], cstate[WRT_PREV] = wr_m, wr_t
+    return ff_m, ff_t
+
+
+@njit(cache=True, error_model="numpy")
+def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
+    """Eqs. 55-64 with the observers, integrators and feed-forward of the module
+    docstring: (u_m, u_t, status) before saturation.
+
+    ``diag`` receives [omega_m*, omega_t*, gamma_psi, gamma_phi].
+    """
+    if cstate[STARTED] != 0.0:
+        _update_observers(x, gains, p, cstate, dt)
+    w_psi, w_phi, g_psi, g_phi = mechanical_demand(
+        x, ref, gains, p, -gains[KI_PSI] * cstate[Z_PSI], -gains[KI_PHI] * cstate[Z_PHI]
+    )
+    om_m, om_t, status = solve_rotor_thrusts(
+        x[0], w_psi - cstate[D_PSI], w_phi - cstate[D_PHI], x[4], x[5], p
+    )
+    w_m_ref, w_t_ref = signed_sqrt(om_m), signed_sqrt(om_t)
+    ff_m, ff_t = 0.0, 0.0
+    if gains[FEEDFORWARD] != 0.0:
+        ff_m, ff_t = _feedforward(x, ref, gains, p, cstate, dt)
+    u_m, u_t = inner_loop(x[4], x[5], w_m_ref, w_t_ref, gains, p,
+                          ff_m - cstate[DE_M], ff_t - cstate[DE_T])  # fmt: skip
+    u_max = p[P.u_max]
+    us_m, us_t = _clamp(u_m, u_max), _clamp(u_t, u_max)
+    lim = gains[INTEGRAL_LIMIT]
+    if gains[KI_PSI] > 0.0:
+        z = cstate[Z_PSI] + dt * (x[0] - ref[0] + (u_m - us_m) / gains[AW_PSI])
+        cstate[Z_PSI] = _clamp(z, lim)
+    if gains[KI_PHI] > 0.0:
+        z = cstate[Z_PHI] + dt * (x[1] - ref[1] + (u_t - us_t) / gains[AW_PHI])
+        cstate[Z_PHI] = _clamp(z, lim)
+    for i in range(4):
+        cstate[PSI_PREV + i] = x[i]
+    cstate[OMM_PREV], cstate[OMT_PREV] = x[4], x[5]
+    cstate[UM_PREV], cstate[UT_PREV] = us_m, us_t
+    cstate[STARTED] = 1.0
+    diag[0], diag[1], diag[2], diag[3] = w_m_ref, w_t_ref, g_psi, g_phi
+    return u_m, u_t, status
