@@ -57,6 +57,8 @@ import numpy as np
 from numba import njit
 
 from twinrotor.control.cascade import (
+    KP_M_PHI,
+    KP_M_PSI,
     inner_loop,
     mechanical_demand,
     signed_sqrt,
@@ -65,6 +67,7 @@ from twinrotor.control.cascade import (
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import gamma_terms
 from twinrotor.model.mechanical import (
+    _sign,
     cable_and_reaction_torque,
     coriolis_matrix,
     friction_torque,
@@ -75,8 +78,8 @@ from twinrotor.model.mechanical import (
 
 # gains vector (after the cascade's six entries, see cascade.KP_E_M ...)
 T_OBS_PSI, T_OBS_PHI, T_ROT_M, T_ROT_T, KI_PSI, KI_PHI, AW_PSI, AW_PHI = range(6, 14)
-TORQUE_LIMIT, ROTOR_LIMIT, INTEGRAL_LIMIT, FEEDFORWARD = range(14, 18)
-GAINS_SIZE = 18
+TORQUE_LIMIT, ROTOR_LIMIT, INTEGRAL_LIMIT, FEEDFORWARD, ELIM_PSI, ELIM_PHI = range(14, 20)
+GAINS_SIZE = 20
 
 # cstate slots
 D_PSI, D_PHI, DE_M, DE_T, Z_PSI, Z_PHI = range(6)
@@ -88,15 +91,6 @@ N_SLOTS = 17
 @njit(cache=True, error_model="numpy")
 def _clamp(v: float, limit: float) -> float:
     return min(max(v, -limit), limit)
-
-
-@njit(cache=True, error_model="numpy")
-def _sign(v: float) -> float:
-    if v > 0.0:
-        return 1.0
-    if v < 0.0:
-        return -1.0
-    return 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -177,8 +171,12 @@ def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
     """
     if cstate[STARTED] != 0.0:
         _update_observers(x, gains, p, cstate, dt)
+    e_psi, e_phi = x[0] - ref[0], x[1] - ref[1]
+    x_psi = gains[KP_M_PSI] * (e_psi - _clamp(e_psi, gains[ELIM_PSI]))
+    x_phi = gains[KP_M_PHI] * (e_phi - _clamp(e_phi, gains[ELIM_PHI]))
     w_psi, w_phi, g_psi, g_phi = mechanical_demand(
-        x, ref, gains, p, -gains[KI_PSI] * cstate[Z_PSI], -gains[KI_PHI] * cstate[Z_PHI]
+        x, ref, gains, p, x_psi - gains[KI_PSI] * cstate[Z_PSI],
+        x_phi - gains[KI_PHI] * cstate[Z_PHI],
     )
     om_m, om_t, status = solve_rotor_thrusts(
         x[0], w_psi - cstate[D_PSI], w_phi - cstate[D_PHI], x[4], x[5], p

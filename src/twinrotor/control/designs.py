@@ -224,7 +224,7 @@ class CascadeRobustController(CascadeController):
     of the estimates and integrals; ``feedforward``: omega_dot* along the reference.
     """
 
-    observer_time: Pair = (0.05, 0.05)
+    observer_time: Pair = (0.2, 0.2)
     rotor_observer_time: Pair = (0.05, 0.05)
     ki_m: Pair = (0.0, 0.0)
     aw_gain: Pair = (1.0, 1.0)
@@ -232,6 +232,7 @@ class CascadeRobustController(CascadeController):
     rotor_limit: float = 2000.0
     integral_limit: float = 0.5
     feedforward: bool = True
+    error_limit: Pair = (0.1, 0.1)
     kind = dispatch.CASCADE_ROBUST
     name = "cascade-robust"
 
@@ -240,6 +241,7 @@ class CascadeRobustController(CascadeController):
         for name in ("observer_time", "rotor_observer_time", "ki_m"):
             object.__setattr__(self, name, _pair_nonneg(getattr(self, name), name))
         object.__setattr__(self, "aw_gain", _pair(self.aw_gain, "aw_gain"))
+        object.__setattr__(self, "error_limit", _pair(self.error_limit, "error_limit"))
         for name in ("torque_limit", "rotor_limit", "integral_limit"):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
         object.__setattr__(self, "feedforward", _flag(self.feedforward, "feedforward"))
@@ -253,7 +255,7 @@ class CascadeRobustController(CascadeController):
     def gains_vector(self) -> np.ndarray:
         g = [*super().gains_vector(), *self.observer_time, *self.rotor_observer_time,
              *self.ki_m, *self.aw_gain, self.torque_limit, self.rotor_limit,
-             self.integral_limit, float(self.feedforward)]  # fmt: skip
+             self.integral_limit, float(self.feedforward), *self.error_limit]  # fmt: skip
         return np.array(g, dtype=np.float64)
 
 
