@@ -37,9 +37,19 @@ each sample, what the nominal model gets wrong, on two levels:
    jumps at each reference velocity reversal, and its backward difference would be a
    one-sample spike of about 2 f_c / (E11 2 omega dt), i.e. 2.8 V on u_m.
 
+5. Optional smoothing of the Coulomb term (``coulomb_band``, rad/s; 0, the default, keeps
+   sgn as printed): sgn(v) -> clamp(v / band, -1, 1) in the law's D and in the observer's
+   model. Holding a set point against a torque, the true sgn(q_dot) at q_dot ~ 0 makes a
+   stick-slip limit cycle of 1e-4 rad on yaw with 0.02 V voltage steps; a band of 0.01 rad/s
+   smooths the steps (1e-4 V) but raises the settled pitch error of the paper run from
+   0.53 to 0.71 mrad, so it is off by default.
+
 Gains vector: the cascade's six (kp_e, kd_m, kp_m pairs), then the pairs observer_time,
-rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_limit and the
-feed-forward flag (``GAINS_SIZE`` entries, indices below).
+rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_limit, the
+feed-forward flag, the error_limit pair and coulomb_band (``GAINS_SIZE`` entries, indices
+below). ``error_limit`` (rad): K_P^m of Eq. 62 acts on e_q clamped to +-error_limit (a
+saturated PD): large initial errors then ask for a bounded acceleration instead of driving
+both rotors into a saturated limit cycle.
 
 Internal state ``cstate`` (slots named below; zero at t = 0):
 ``D_PSI, D_PHI`` torque estimates d_hat (N m); ``DE_M, DE_T`` rotor estimates
@@ -70,7 +80,6 @@ from twinrotor.model.mechanical import (
     _sign,
     cable_and_reaction_torque,
     coriolis_matrix,
-    friction_torque,
     gravity_torque,
     input_matrix,
     mass_matrix,
@@ -79,7 +88,8 @@ from twinrotor.model.mechanical import (
 # gains vector (after the cascade's six entries, see cascade.KP_E_M ...)
 T_OBS_PSI, T_OBS_PHI, T_ROT_M, T_ROT_T, KI_PSI, KI_PHI, AW_PSI, AW_PHI = range(6, 14)
 TORQUE_LIMIT, ROTOR_LIMIT, INTEGRAL_LIMIT, FEEDFORWARD, ELIM_PSI, ELIM_PHI = range(14, 20)
-GAINS_SIZE = 20
+COULOMB_BAND = 20
+GAINS_SIZE = 21
 
 # cstate slots
 D_PSI, D_PHI, DE_M, DE_T, Z_PSI, Z_PHI = range(6)
@@ -101,20 +111,37 @@ def _lowpass(cstate, slot: int, raw: float, tc: float, limit: float, dt: float) 
 
 
 @njit(cache=True, error_model="numpy")
+def smooth_sign(v: float, band: float) -> float:
+    """clamp(v / band, -1, 1), or sgn(v) (sgn(0) = 0) when band is 0 (item 5)."""
+    if band > 0.0:
+        return _clamp(v / band, 1.0)
+    return _sign(v)
+
+
+@njit(cache=True, error_model="numpy")
+def smooth_friction(dpsi: float, dphi: float, p, band: float):
+    """F(q_dot) of Eq. 52 with sgn(v) replaced by ``smooth_sign(v, band)`` (item 5), N m."""
+    f_psi = p[P.f_vpsi] * dpsi + p[P.f_cpsi] * smooth_sign(dpsi, band)
+    f_phi = p[P.f_vphi] * dphi + p[P.f_cphi] * smooth_sign(dphi, band)
+    return f_psi, f_phi
+
+
+@njit(cache=True, error_model="numpy")
 def lumped_torque(q_prev, dq_now, dt: float, om_m: float, om_t: float, dom_m: float,
-                  dom_t: float, p):
+                  dom_t: float, p, band: float):
     """Raw lumped torque over the last period (item 1): M dq/dt + D + T_r - E Omega.
 
     Evaluated at t_{k-1}: ``q_prev`` = [psi, phi, dpsi, dphi] and om_m, om_t (rad/s) at
     t_{k-1}; ``dq_now`` = (dpsi, dphi) at t_k; dom_m, dom_t (rad/s^2) the measured rotor
-    accelerations over the period, for the reaction torques T_r of Eq. 53. Returns
-    (d_psi, d_phi) in N m (Eqs. 45-60).
+    accelerations over the period, for the reaction torques T_r of Eq. 53; ``band``
+    (rad/s) that of the smoothed Coulomb term (item 5). Returns (d_psi, d_phi) in N m
+    (Eqs. 45-60).
     """
     psi, phi, dpsi, dphi = q_prev[0], q_prev[1], q_prev[2], q_prev[3]
     s, c = math.sin(psi), math.cos(psi)
     m11, m12, m22 = mass_matrix(s, c, p)
     _, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
-    f_psi, f_phi = friction_torque(dpsi, dphi, p)
+    f_psi, f_phi = smooth_friction(dpsi, dphi, p, band)
     t_psi, t_phi = cable_and_reaction_torque(c, phi, dom_m, dom_t, p)
     e11, e12, e21, e22 = input_matrix(c, om_m >= 0.0, om_t >= 0.0, p)
     big_m = om_m * abs(om_m)
@@ -133,7 +160,7 @@ def _update_observers(x, gains, p, cstate, dt: float) -> None:
     dom_m = (x[4] - cstate[OMM_PREV]) / dt
     dom_t = (x[5] - cstate[OMT_PREV]) / dt
     raw_psi, raw_phi = lumped_torque(q_prev, x[2:4], dt, cstate[OMM_PREV], cstate[OMT_PREV],
-                                     dom_m, dom_t, p)
+                                     dom_m, dom_t, p, gains[COULOMB_BAND])
     _lowpass(cstate, D_PSI, raw_psi, gains[T_OBS_PSI], gains[TORQUE_LIMIT], dt)
     _lowpass(cstate, D_PHI, raw_phi, gains[T_OBS_PHI], gains[TORQUE_LIMIT], dt)
     g_m, g_t = gamma_terms(cstate[OMM_PREV], cstate[OMT_PREV], p)
@@ -178,6 +205,10 @@ def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
         x, ref, gains, p, x_psi - gains[KI_PSI] * cstate[Z_PSI],
         x_phi - gains[KI_PHI] * cstate[Z_PHI],
     )
+    band = gains[COULOMB_BAND]
+    if band > 0.0:
+        w_psi += p[P.f_cpsi] * (smooth_sign(x[2], band) - _sign(x[2]))
+        w_phi += p[P.f_cphi] * (smooth_sign(x[3], band) - _sign(x[3]))
     om_m, om_t, status = solve_rotor_thrusts(
         x[0], w_psi - cstate[D_PSI], w_phi - cstate[D_PHI], x[4], x[5], p
     )

@@ -221,7 +221,9 @@ class CascadeRobustController(CascadeController):
     [main, tail] (0: off); ``ki_m`` (1/s^3): integral of e_q (0: off; Hurwitz iff
     kd_m * kp_m > ki_m); ``aw_gain`` (V/rad): back-calculation gain of that integrator;
     ``torque_limit`` (N m), ``rotor_limit`` (rad/s^2), ``integral_limit`` (rad s): clamps
-    of the estimates and integrals; ``feedforward``: omega_dot* along the reference.
+    of the estimates and integrals; ``feedforward``: omega_dot* along the reference;
+    ``error_limit`` (rad): clamp of e_q under K_P^m (saturated PD); ``coulomb_band``
+    (rad/s): smoothing of sgn(q_dot) in D (0: as printed).
     """
 
     observer_time: Pair = (0.2, 0.2)
@@ -233,6 +235,7 @@ class CascadeRobustController(CascadeController):
     integral_limit: float = 0.5
     feedforward: bool = True
     error_limit: Pair = (0.1, 0.1)
+    coulomb_band: float = 0.0
     kind = dispatch.CASCADE_ROBUST
     name = "cascade-robust"
 
@@ -242,6 +245,9 @@ class CascadeRobustController(CascadeController):
             object.__setattr__(self, name, _pair_nonneg(getattr(self, name), name))
         object.__setattr__(self, "aw_gain", _pair(self.aw_gain, "aw_gain"))
         object.__setattr__(self, "error_limit", _pair(self.error_limit, "error_limit"))
+        if not (np.isfinite(float(self.coulomb_band)) and float(self.coulomb_band) >= 0.0):
+            raise ValueError(f"'coulomb_band' must be >= 0 and finite, got {self.coulomb_band!r}")
+        object.__setattr__(self, "coulomb_band", float(self.coulomb_band))
         for name in ("torque_limit", "rotor_limit", "integral_limit"):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
         object.__setattr__(self, "feedforward", _flag(self.feedforward, "feedforward"))
@@ -255,7 +261,8 @@ class CascadeRobustController(CascadeController):
     def gains_vector(self) -> np.ndarray:
         g = [*super().gains_vector(), *self.observer_time, *self.rotor_observer_time,
              *self.ki_m, *self.aw_gain, self.torque_limit, self.rotor_limit,
-             self.integral_limit, float(self.feedforward), *self.error_limit]  # fmt: skip
+             self.integral_limit, float(self.feedforward), *self.error_limit,
+             self.coulomb_band]  # fmt: skip
         return np.array(g, dtype=np.float64)
 
 

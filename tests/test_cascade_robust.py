@@ -1,0 +1,157 @@
+"""cascade-robust: its observers against closed forms, its anti-windup under saturation,
+the kind in ``compare`` and ``montecarlo``, and no one-sample voltage jumps."""
+
+from __future__ import annotations
+
+import importlib.util
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from twinrotor import simulate
+from twinrotor.cli import main
+from twinrotor.compare import compare, default_scenarios
+from twinrotor.config import SimulationConfig, SimulationOptions
+from twinrotor.control import cascade_robust as R
+from twinrotor.control.designs import CONTROLLERS, CascadeRobustController
+from twinrotor.model import layout as P
+from twinrotor.model.electrical import gamma_terms
+from twinrotor.parameters import Parameters
+from twinrotor.references import ConstantReference, PaperReference
+from twinrotor.trim import trim
+
+ROOT = Path(__file__).resolve().parents[1]
+SCEN = {s.name: s for s in default_scenarios()}
+
+
+def _hold(design, plant, tau, duration, q=(0.3, 0.0)):
+    """Hold q from the trim of ``plant`` through the sampled (Python) controller, so its
+    internal state can be read at the end. Returns (result, cstate)."""
+    ref = ConstantReference(*q)
+    ctrl = design.sampled(ref, 1e-3)
+    cfg = SimulationConfig(
+        params=plant, controller=design, reference=ref,
+        initial_state=tuple(trim(q[0], q[1], plant).state), duration=duration,
+        options=SimulationOptions(torque_psi=tau[0], torque_phi=tau[1]),
+    )  # fmt: skip
+    res = simulate(cfg, controller=ctrl)
+    return res, ctrl._cstate
+
+
+def test_torque_observer_converges_to_the_injected_torque() -> None:
+    # On the nominal plant at rest, M q_ddot + D + T_r - E Omega = tau, so the steady
+    # state of the lumped-torque observer is the injected torque, up to the Coulomb term,
+    # whose value at q_dot ~ 0 (stick-slip) lies anywhere in [-f_c, f_c]; the law
+    # (Eq. 61 with d_hat) then holds q* with no offset (the paper's law keeps
+    # e = (K_P^m)^-1 M^-1 tau = (0.0233, 0.0773) rad here).
+    nom = Parameters()
+    tau = (0.02, 0.01)
+    res, cstate = _hold(CascadeRobustController(), nom, tau, 20.0)
+    assert abs(cstate[R.D_PSI] - tau[0]) < nom.f_cpsi
+    assert abs(cstate[R.D_PHI] - tau[1]) < nom.f_cphi
+    assert abs(res["psi"][-1] - 0.3) < 1e-4 and abs(res["phi"][-1]) < 1e-4
+
+
+def test_rotor_observer_converges_to_the_electrical_mismatch() -> None:
+    # A plant whose motor gains k_um, k_ut are 10 % above nominal: at rest the rotor
+    # observer's estimate equals omega_dot - N_nom u - Gamma_nom(omega) with omega_dot = 0,
+    # i.e. (N_true - N_nom) u + Gamma_true - Gamma_nom, computed here from the final state.
+    nom = Parameters()
+    plant = nom.with_overrides(k_um=1.1 * nom.k_um, k_ut=1.1 * nom.k_ut)
+    res, cstate = _hold(CascadeRobustController(), plant, (0.0, 0.0), 20.0)
+    pn, pt = nom.to_vector(), plant.to_vector()
+    w_m, w_t, u_m, u_t = res["omega_m"][-1], res["omega_t"][-1], res["u_m"][-1], res["u_t"][-1]
+    gn, gt = gamma_terms(w_m, w_t, pn), gamma_terms(w_m, w_t, pt)
+    expect_m = (pt[P.n_m] - pn[P.n_m]) * u_m + gt[0] - gn[0]
+    expect_t = (pt[P.n_t] - pn[P.n_t]) * u_t + gt[1] - gn[1]
+    assert abs(expect_m) > 1.0  # the mismatch is not negligible
+    assert cstate[R.DE_M] == pytest.approx(expect_m, rel=1e-5)
+    assert cstate[R.DE_T] == pytest.approx(expect_t, rel=1e-5, abs=1e-6)
+    assert res["omega_m"][-1] == pytest.approx(res["omega_m_ref"][-1], rel=1e-6)
+
+
+def test_disturbance_scenario_has_no_steady_state_error() -> None:
+    df = compare([CascadeRobustController()], [SCEN["disturbance"]])
+    assert abs(df.ss_psi[0]) < 1e-4 and abs(df.ss_phi[0]) < 1e-4
+
+
+def test_estimates_and_integrators_stay_bounded_during_saturation() -> None:
+    # 1 N m on pitch is beyond what the main rotor can give at 2.5 V: u_m saturates for
+    # the whole run. The observer reads the measured rotor speeds, so it does not wind
+    # up past its clamp; the integral (switched on here) is held by back-calculation
+    # well inside its clamp, where e_q + (u - sat u) / aw_gain = 0.
+    design = CascadeRobustController(ki_m=(2.0, 0.3), integral_limit=10.0)
+    res, cstate = _hold(design, Parameters(), (1.0, 0.0), 10.0)
+    assert np.mean(np.abs(res["u_m"]) >= 2.5 - 1e-12) > 0.9
+    assert abs(cstate[R.D_PSI]) <= design.torque_limit
+    assert 0.0 < abs(cstate[R.Z_PSI]) < 0.2 * design.integral_limit
+    assert np.all(np.isfinite(cstate))
+
+
+def _voltage_jumps():
+    spec = importlib.util.spec_from_file_location("vj", ROOT / "benchmarks" / "voltage_jumps.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", ["cascade-robust", "cascade-plus"])
+def test_no_one_sample_voltage_jumps_on_the_paper_run(name: str) -> None:
+    # 60 s of the paper run contain reversals of dpsi* (21.2 s) and dphi* (30.7, 49.3 s),
+    # where cascade-plus's feed-forward used to jump by up to 3.5 V.
+    vj = _voltage_jumps()
+    cfg = SimulationConfig(controller=CONTROLLERS[name](), reference=PaperReference(),
+                           duration=60.0)  # fmt: skip
+    res = simulate(cfg)
+    assert len(vj.voltage_jumps(res, 0.3, 20.0)) == 0
+    assert vj.largest_jump(res, 20.0) < 0.1
+
+
+def test_voltage_jump_counter_counts_a_hand_built_record() -> None:
+    vj = _voltage_jumps()
+    t = np.arange(6) * 10.0
+    u_m = np.array([0.0, 1.0, 1.1, 1.5, 1.5, 0.0])
+    u_t = np.array([0.0, 0.0, 0.0, 0.0, -0.4, -0.4])
+
+    class Rec:
+        def __getitem__(self, k):
+            return {"t": t, "u_m": u_m, "u_t": u_t}[k]
+
+    # jumps after t = 20 s: 1.1 -> 1.5 at 30 s (0.4), u_t 0 -> -0.4 at 40 s, 1.5 -> 0 at 50 s
+    assert list(vj.voltage_jumps(Rec(), 0.3, 20.0)) == [30.0, 40.0, 50.0]
+    assert vj.largest_jump(Rec(), 20.0) == pytest.approx(1.5)
+
+
+def test_config_file_gives_the_defaults_and_bad_values_are_named() -> None:
+    with (ROOT / "configs" / "cascade-robust.toml").open("rb") as fh:
+        section = dict(tomllib.load(fh)["controller"])
+    assert CONTROLLERS[section.pop("kind")](**section) == CascadeRobustController()
+    with pytest.raises(ValueError, match="'observer_time'"):
+        CascadeRobustController(observer_time=(-0.1, 0.2))
+    with pytest.raises(ValueError, match="'torque_limit'"):
+        CascadeRobustController(torque_limit=0.0)
+    with pytest.raises(ValueError, match="Hurwitz"):
+        CascadeRobustController(ki_m=(200.0, 0.0))
+
+
+def test_compare_cli_accepts_the_kind(tmp_path) -> None:
+    out = tmp_path / "cmp"
+    code = main(["compare", "--controllers", "cascade,cascade-robust", "--scenarios",
+                 "disturbance", "--out", str(out)])  # fmt: skip
+    assert code == 0
+    rows = pd.read_csv(out / "comparison.csv").set_index("controller")
+    assert rows.loc["cascade-robust", "rms_settled_psi"] < 1e-3 * rows.loc["cascade",
+                                                                           "rms_settled_psi"]
+
+
+def test_montecarlo_cli_accepts_the_kind(tmp_path) -> None:
+    out = tmp_path / "mc"
+    code = main(["montecarlo", "--config", str(ROOT / "configs" / "montecarlo-cascade-robust.toml"),
+                 "--runs", "2", "--duration", "4", "--after", "2", "--no-progress",
+                 "--no-plots", "--out", str(out)])  # fmt: skip
+    assert code == 0
+    table = pd.read_parquet(out / "runs.parquet")
+    assert len(table) == 2 and (table.status == 0).all()
