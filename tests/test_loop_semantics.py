@@ -174,7 +174,8 @@ def test_cascade_plus_holds_its_integrators_while_saturated():
 
 
 def test_cascade_plus_feedforward_is_the_difference_of_the_reference_speed():
-    """u(ff on) - u(ff off) = [omega*_ref(t_k) - omega*_ref(t_k-1)] / dt / n (Eq. 55)."""
+    """u(ff on) - u(ff off) = [omega*_ref(t_k) - omega*_ref(t_k-1)] / dt / n (Eq. 55), with
+    omega*_ref from Eqs. 61 and 64 at the reference state, Coulomb term excluded."""
     on = CascadePlusController(feedforward=True, reaction=(False, False))
     off = CascadePlusController(feedforward=False, reaction=(False, False))
     p = on.params_vector()
@@ -186,12 +187,14 @@ def test_cascade_plus_feedforward_is_the_difference_of_the_reference_speed():
         for ref in refs:
             u[label] = cascade_plus_law(x, ref, design.gains_vector(), p, cstate, DT,
                                         np.empty(DIAG_SIZE))[:2]
-    # the reference rotor speeds from the paper's law evaluated at the reference state
+    # the reference rotor speeds: the paper's law evaluated at the reference state, with
+    # the Coulomb steps left out (a model without Coulomb friction)
+    smooth = tr.Parameters().with_overrides(f_cpsi=0.0, f_cphi=0.0).to_vector()
     speeds = []
     for ref in refs:
         xr = np.concatenate([ref[:4], x[4:]])
         diag = np.empty(DIAG_SIZE)
-        cascade_law(xr, ref, on.gains_vector()[:6], p, diag)
+        cascade_law(xr, ref, on.gains_vector()[:6], smooth, diag)
         speeds.append(diag[:2].copy())
     ff = (speeds[1] - speeds[0]) / DT
     n_m = tr.n_matrix(tr.Parameters())

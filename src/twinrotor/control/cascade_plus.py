@@ -17,7 +17,10 @@ The paper's law (``cascade.cascade_law``) is untouched; this variant reuses its 
    measured omega* instead would differentiate measurement noise and the jumps of the
    Coulomb term sgn(q_dot) in D (a 1/dt spike at every velocity reversal), and would
    close an algebraic loop with item 4; along the reference it is noise free and equals
-   the exact omega_dot* once q tracks q*.
+   the exact omega_dot* once q tracks q*. The Coulomb term f_c sgn(q_dot*) of that reference
+   demand is left out before differencing: it steps at every reversal of q_dot*, and its
+   backward difference was a one-sample spike of up to 3.5 V on u_m (58 jumps above
+   0.3 V in the 400 s paper run, ``benchmarks/voltage_jumps.py``).
 4. Rotor reaction torques (Eq. 53, neglected by Eq. 58): Eq. 61 becomes
    Omega = E^-1 [M gamma_m + D + T_r], T_r = [-k_gt omega_dot_t, -k_gm cos(psi) omega_dot_m],
    with omega_dot predicted as the inner loop's own gamma_e for this sample (which Eq. 55
@@ -30,8 +33,9 @@ The paper's law (``cascade.cascade_law``) is untouched; this variant reuses its 
    is well posed.
 
 Gains vector: the cascade's six (kp_e, kd_m, kp_m pairs), then the ki_m pair, the
-feed-forward flag, the two reaction flags and the integral_band pair. Internal state ``cstate``:
-[z_psi, z_phi, omega*_ref,m(k-1), omega*_ref,t(k-1), started, -, -, -].
+feed-forward flag, the two reaction flags and the integral_band pair. Internal state
+``cstate`` (slots named below): the integrals z_psi, z_phi, the previous sample's
+reference rotor speeds omega*_ref,m and omega*_ref,t, and a started flag.
 """
 
 from __future__ import annotations
@@ -44,10 +48,14 @@ from numba import njit
 from twinrotor.control.cascade import KP_E_M, KP_E_T, inner_loop, mechanical_demand
 from twinrotor.model import layout as P
 from twinrotor.model.inverse import signed_sqrt, solve_rotor_thrusts
+from twinrotor.model.mechanical import _sign
 
 KI_M_PSI, KI_M_PHI, FEEDFORWARD, REACTION_PSI, REACTION_PHI, BAND_PSI, BAND_PHI = range(6, 13)
 GAINS_SIZE = 13
 REACTION_PASSES = 3
+# cstate slots
+S_INTEGRAL, S_REF_SPEED_PREV, S_STARTED = 0, 2, 4
+STATE_SLOTS = 5
 
 
 @njit(cache=True)
@@ -59,7 +67,8 @@ def cascade_plus_law(x, ref, gains, p, cstate, dt: float, diag):
     """
     psi = x[0]
     w_psi0, w_phi0, g_psi, g_phi = mechanical_demand(
-        x, ref, gains, p, -gains[KI_M_PSI] * cstate[0], -gains[KI_M_PHI] * cstate[1]
+        x, ref, gains, p, -gains[KI_M_PSI] * cstate[S_INTEGRAL],
+        -gains[KI_M_PHI] * cstate[S_INTEGRAL + 1],
     )
     ff_m, ff_t = 0.0, 0.0
     if gains[FEEDFORWARD] != 0.0:
@@ -67,13 +76,16 @@ def cascade_plus_law(x, ref, gains, p, cstate, dt: float, diag):
         for i in range(4):
             xr[i] = ref[i]
         wr_psi, wr_phi, _, _ = mechanical_demand(xr, ref, gains, p, 0.0, 0.0)
+        wr_psi -= p[P.f_cpsi] * _sign(ref[2])  # Coulomb steps left out (see item 3)
+        wr_phi -= p[P.f_cphi] * _sign(ref[3])
         omr_m, omr_t, _ = solve_rotor_thrusts(ref[0], wr_psi, wr_phi, x[4], x[5], p)
         wr_m = signed_sqrt(omr_m)
         wr_t = signed_sqrt(omr_t)
-        if cstate[4] != 0.0:
-            ff_m = (wr_m - cstate[2]) / dt
-            ff_t = (wr_t - cstate[3]) / dt
-        cstate[2], cstate[3], cstate[4] = wr_m, wr_t, 1.0
+        if cstate[S_STARTED] != 0.0:
+            ff_m = (wr_m - cstate[S_REF_SPEED_PREV]) / dt
+            ff_t = (wr_t - cstate[S_REF_SPEED_PREV + 1]) / dt
+        cstate[S_REF_SPEED_PREV], cstate[S_REF_SPEED_PREV + 1] = wr_m, wr_t
+        cstate[S_STARTED] = 1.0
     t_psi, t_phi = 0.0, 0.0
     n_pass = 1
     if gains[REACTION_PSI] != 0.0 or gains[REACTION_PHI] != 0.0:
@@ -93,6 +105,6 @@ def cascade_plus_law(x, ref, gains, p, cstate, dt: float, diag):
         for a in range(2):
             e = x[a] - ref[a]
             if abs(e) < gains[BAND_PSI + a]:
-                cstate[a] += dt * e
+                cstate[S_INTEGRAL + a] += dt * e
     diag[0], diag[1], diag[2], diag[3] = w_m_ref, w_t_ref, g_psi, g_phi
     return u_m, u_t, status
