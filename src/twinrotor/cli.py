@@ -91,8 +91,9 @@ def _summary(result) -> str:
 
 def _commands() -> list[Callable]:
     from twinrotor import cli_compare, cli_montecarlo
+    from twinrotor.app import cli as cli_app
 
-    return [_add_simulate, cli_compare.add_parser, cli_montecarlo.add_parser]
+    return [_add_simulate, cli_compare.add_parser, cli_montecarlo.add_parser, cli_app.add_parser]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -16,7 +16,7 @@ import numpy as np
 
 from twinrotor.parameters import Parameters
 
-__all__ = ["Renderer"]
+__all__ = ["Renderer", "rig_geometry", "rig_reach"]
 
 _NON_INTERACTIVE = {"agg", "pdf", "ps", "svg", "pgf", "cairo", "template"}
 
@@ -50,8 +50,7 @@ class Renderer:
         self._build()
 
     def _build(self) -> None:
-        p = self._p
-        reach = 1.15 * max(p.l_m + p.r_ms, p.l_t + p.r_ts, p.l_cb)
+        reach = rig_reach(self._p)
         self.ax_side, self.ax_top = self.fig.subplots(1, 2)
         for ax, title in ((self.ax_side, "side view: pitch ψ"), (self.ax_top, "top view: yaw φ")):
             ax.set_xlim(-reach, reach)
@@ -83,37 +82,9 @@ class Renderer:
 
     def draw(self, x: np.ndarray, ref: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:
         """Update the artists for state ``x`` and reference ``ref``; return RGB (H, W, 3)."""
-        p = self._p
         psi, phi, w_m, w_t = float(x[0]), float(x[1]), float(x[4]), float(x[5])
-        # side view: beam direction (cos psi, sin psi), counterweight along (sin, -cos)
-        c, s = math.cos(psi), math.sin(psi)
-        main = np.array([p.l_m * c, p.l_m * s])
-        tail = np.array([-p.l_t * c, -p.l_t * s])
-        self.side_beam.set_data([tail[0], main[0]], [tail[1], main[1]])
-        self.side_cw.set_data([0.0, p.l_cb * s], [0.0, -p.l_cb * c])
-        along = np.array([c, s])
-        normal = np.array([-s, c])
-        self.side_main.set_data(*np.column_stack([main - p.r_ms * along, main + p.r_ms * along]))
-        ang = np.linspace(0.0, 2.0 * math.pi, 40)
-        self.side_tail.set_data(tail[0] + p.r_ts * np.cos(ang), tail[1] + p.r_ts * np.sin(ang))
-        thrust_m = 0.15 * w_m * abs(w_m) / 350.0**2
-        self.side_thrust.set_data(*np.column_stack([main, main + thrust_m * normal]))
-        rc, rs = math.cos(float(ref[0])), math.sin(float(ref[0]))
-        self.side_ref.set_data([-p.l_t * rc, p.l_m * rc], [-p.l_t * rs, p.l_m * rs])
-        # top view: beam direction (cos phi, sin phi) foreshortened by cos psi
-        cf, sf = math.cos(phi), math.sin(phi)
-        main_t = p.l_m * c * np.array([cf, sf])
-        tail_t = -p.l_t * c * np.array([cf, sf])
-        self.top_beam.set_data([tail_t[0], main_t[0]], [tail_t[1], main_t[1]])
-        self.top_main.set_data(main_t[0] + p.r_ms * np.cos(ang), main_t[1] + p.r_ms * np.sin(ang))
-        side = np.array([-sf, cf])
-        self.top_tail.set_data(*np.column_stack([tail_t - p.r_ts * side, tail_t + p.r_ts * side]))
-        thrust_t = 0.15 * w_t * abs(w_t) / 700.0**2
-        self.top_thrust.set_data(*np.column_stack([tail_t, tail_t + thrust_t * side]))
-        pc, pf, ps = math.cos(float(ref[0])), math.cos(float(ref[1])), math.sin(float(ref[1]))
-        self.top_ref.set_data(
-            [-p.l_t * pc * pf, p.l_m * pc * pf], [-p.l_t * pc * ps, p.l_m * pc * ps]
-        )
+        for name, (xs, ys) in rig_geometry(self._p, x, ref).items():
+            getattr(self, name).set_data(xs, ys)
         self.text.set_text(
             f"t={t:7.2f} s  ψ={psi:+.3f} (ψ*={float(ref[0]):+.3f})  φ={phi:+.3f} "
             f"(φ*={float(ref[1]):+.3f}) rad  ω=({w_m:+.0f}, {w_t:+.0f}) rad/s  "
@@ -129,3 +100,52 @@ class Renderer:
     def close(self) -> None:
         if self._human:
             self._plt.close(self.fig)
+
+
+def rig_reach(p: Parameters) -> float:
+    """Half-width (m) of a view that holds the whole rig in any pose."""
+    return 1.15 * max(p.l_m + p.r_ms, p.l_t + p.r_ts, p.l_cb)
+
+
+def rig_geometry(
+    p: Parameters, x: np.ndarray, ref: np.ndarray
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Line coordinates (xs, ys) in m of every part of both views, by artist name.
+
+    ``side_*``: beam, counterweight, main rotor (edge-on), tail rotor (face-on), main
+    thrust arrow, reference beam; ``top_*``: the same seen from above at yaw phi, the
+    beam foreshortened by cos psi. Thrust arrows grow as omega |omega|.
+    """
+    psi, phi, w_m, w_t = float(x[0]), float(x[1]), float(x[4]), float(x[5])
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    # side view: beam direction (cos psi, sin psi), counterweight along (sin, -cos)
+    c, s = math.cos(psi), math.sin(psi)
+    main = np.array([p.l_m * c, p.l_m * s])
+    tail = np.array([-p.l_t * c, -p.l_t * s])
+    out["side_beam"] = np.array([tail[0], main[0]]), np.array([tail[1], main[1]])
+    out["side_cw"] = np.array([0.0, p.l_cb * s]), np.array([0.0, -p.l_cb * c])
+    along = np.array([c, s])
+    normal = np.array([-s, c])
+    out["side_main"] = tuple(np.column_stack([main - p.r_ms * along, main + p.r_ms * along]))
+    ang = np.linspace(0.0, 2.0 * math.pi, 40)
+    out["side_tail"] = tail[0] + p.r_ts * np.cos(ang), tail[1] + p.r_ts * np.sin(ang)
+    thrust_m = 0.15 * w_m * abs(w_m) / 350.0**2
+    out["side_thrust"] = tuple(np.column_stack([main, main + thrust_m * normal]))
+    rc, rs = math.cos(float(ref[0])), math.sin(float(ref[0]))
+    out["side_ref"] = np.array([-p.l_t * rc, p.l_m * rc]), np.array([-p.l_t * rs, p.l_m * rs])
+    # top view: beam direction (cos phi, sin phi) foreshortened by cos psi
+    cf, sf = math.cos(phi), math.sin(phi)
+    main_t = p.l_m * c * np.array([cf, sf])
+    tail_t = -p.l_t * c * np.array([cf, sf])
+    out["top_beam"] = np.array([tail_t[0], main_t[0]]), np.array([tail_t[1], main_t[1]])
+    out["top_main"] = main_t[0] + p.r_ms * np.cos(ang), main_t[1] + p.r_ms * np.sin(ang)
+    side = np.array([-sf, cf])
+    out["top_tail"] = tuple(np.column_stack([tail_t - p.r_ts * side, tail_t + p.r_ts * side]))
+    thrust_t = 0.15 * w_t * abs(w_t) / 700.0**2
+    out["top_thrust"] = tuple(np.column_stack([tail_t, tail_t + thrust_t * side]))
+    pc, pf, ps = math.cos(float(ref[0])), math.cos(float(ref[1])), math.sin(float(ref[1]))
+    out["top_ref"] = (
+        np.array([-p.l_t * pc * pf, p.l_m * pc * pf]),
+        np.array([-p.l_t * pc * ps, p.l_m * pc * ps]),
+    )
+    return out

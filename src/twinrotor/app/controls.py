@@ -1,0 +1,257 @@
+"""The page's inputs: one slider with a typed field per number, built from the designs.
+
+A :class:`NumberField` is a slider and a text box for one value with a range. A typed
+value outside the range (or not a number) is refused: the field keeps its old value and
+says why, in red, right below it. :class:`Controls` assembles the fields of the
+controller (from ``app.gains``), the reference, the run, the plant's error and the
+sensors, and turns them into :class:`~twinrotor.app.runs.Settings`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import ClassVar
+
+import panel as pn
+
+from twinrotor.app.gains import controller_fields
+from twinrotor.app.runs import INDIVIDUAL_PARAMETERS, Settings
+from twinrotor.control.designs import CONTROLLERS
+
+__all__ = ["Controls", "NumberField"]
+
+ERROR_STYLE = {"color": "#b00020", "font-size": "12px", "margin-top": "-6px"}
+
+
+def _step(lo: float, hi: float, integer: bool) -> float:
+    if integer:
+        return 1.0
+    return 10.0 ** math.floor(math.log10((hi - lo) / 2000.0))
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.6g}"
+
+
+class NumberField:
+    """A value in [lo, hi] set by a slider or typed; ``on_change()`` runs after a change."""
+
+    def __init__(self, label: str, value: float, lo: float, hi: float, unit: str = "",
+                 on_change: Callable[[], None] | None = None, integer: bool = False,
+                 name: str = "") -> None:  # fmt: skip
+        self.lo, self.hi, self.unit, self.integer = lo, hi, unit, integer
+        self.value = int(value) if integer else float(value)
+        self._on_change = on_change
+        step = _step(lo, hi, integer)
+        start = math.floor(lo / step) * step
+        self.slider = pn.widgets.FloatSlider(
+            name=label, start=start, end=hi, step=step, value=float(value),
+            show_value=False, sizing_mode="stretch_width", css_classes=[f"slider-{name}"],
+        )  # fmt: skip
+        self.text = pn.widgets.TextInput(value=_fmt(value), width=90, css_classes=[f"text-{name}"])
+        self.message = pn.pane.HTML("", styles=ERROR_STYLE, visible=False,
+                                    css_classes=[f"msg-{name}"])  # fmt: skip
+        self.slider.param.watch(self._slid, "value_throttled")
+        self.text.param.watch(self._typed, "value")
+        self.panel = pn.Column(
+            pn.Row(self.slider, self.text, sizing_mode="stretch_width"),
+            self.message, sizing_mode="stretch_width", margin=(0, 0),
+        )  # fmt: skip
+
+    def _set(self, value: float) -> None:
+        value = round(value) if self.integer else float(value)
+        self.message.visible = False
+        if value == self.value:
+            return
+        self.value = value
+        if self._on_change is not None:
+            self._on_change()
+
+    def _slid(self, event) -> None:
+        self.text.value = _fmt(event.new)
+        self._set(event.new)
+
+    def _typed(self, event) -> None:
+        try:
+            value = float(event.new)
+        except ValueError:
+            self._refuse(f"refused: {event.new!r} is not a number")
+            return
+        if not (self.lo <= value <= self.hi) or (self.integer and value != int(value)):
+            what = "an integer in" if self.integer else "in"
+            self._refuse(f"refused: {event.new} is not {what} [{_fmt(self.lo)}, "
+                         f"{_fmt(self.hi)}] {self.unit}".rstrip())  # fmt: skip
+            return
+        self.slider.value = value
+        self._set(value)
+
+    def _refuse(self, text: str) -> None:
+        self.message.object = text
+        self.message.visible = True
+
+
+class Controls:
+    """Every input of the page; ``settings()`` reads them, ``on_change()`` fires on edits."""
+
+    def __init__(self, on_change: Callable[[], None]) -> None:
+        self._on_change = on_change
+        self.kind = pn.widgets.Select(
+            name="Controller", options=list(CONTROLLERS), value="cascade",
+            css_classes=["select-controller"],
+        )  # fmt: skip
+        self.kind.param.watch(lambda _: self._rebuild_gains(), "value")
+        self.gains_box = pn.Column(sizing_mode="stretch_width")
+        self.reset = pn.widgets.Button(name="Reset to the paper's gains", button_type="light")
+        self.reset.on_click(lambda _: self._rebuild_gains())
+        self.reference = pn.widgets.Select(
+            name="Reference", options=["paper", "step", "multisine", "constant"], value="paper"
+        )
+        self.reference.param.watch(lambda _: self._rebuild_reference(), "value")
+        self.reference_box = pn.Column(sizing_mode="stretch_width")
+        self.duration = NumberField("Duration [s]", 60, 1, 400, "s", self._changed, True,
+                                    name="duration")  # fmt: skip
+        self.dt = pn.widgets.Select(
+            name="Controller period [ms]", value=1.0,
+            options=[0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0],
+        )  # fmt: skip
+        self.dt.param.watch(lambda _: self._changed(), "value")
+        self.spread = NumberField("Global spread of the plant [%]", 0, 0, 50, "%",
+                                  self._changed, name="spread")  # fmt: skip
+        self.seed = NumberField("Seed", 0, 0, 9999, "", self._changed, True, name="seed")
+        self.errors = {
+            n: NumberField(f"{n} error [%]", 0, -50, 50, "%", self._changed, name=f"err-{n}")
+            for n in INDIVIDUAL_PARAMETERS
+        }
+        self.noise_psi = NumberField("ψ noise std [mrad]", 0, 0, 20, "mrad", self._changed,
+                                     name="noise-psi")  # fmt: skip
+        self.noise_phi = NumberField("φ noise std [mrad]", 0, 0, 20, "mrad", self._changed,
+                                     name="noise-phi")  # fmt: skip
+        self.encoder = pn.widgets.Select(
+            name="Encoder resolution [counts/rev]", value=0,
+            options={"ideal": 0, "4096": 4096, "2048": 2048, "1024": 1024, "512": 512,
+                     "256": 256, "128": 128},
+        )  # fmt: skip
+        self.encoder.param.watch(lambda _: self._changed(), "value")
+        # RATE ESTIMATOR: twinrotor has none yet, so the controller reads the exact rates.
+        # When an estimator exists, its selector goes here (and into Settings).
+        self.estimator = pn.widgets.Select(
+            name="Rate estimator", options=["exact (simulator only; no estimator yet)"],
+            disabled=True,
+        )  # fmt: skip
+        self.gain_fields: dict[str, list[NumberField] | list[pn.widgets.Checkbox]] = {}
+        self.reference_fields: dict[str, NumberField] = {}
+        self._quiet = True
+        self._rebuild_gains()
+        self._rebuild_reference()
+        self._quiet = False
+
+    def _changed(self) -> None:
+        if not self._quiet:
+            self._on_change()
+
+    # -- controller ---------------------------------------------------------------------
+    def _rebuild_gains(self) -> None:
+        self.gain_fields = {}
+        rows = []
+        for f in controller_fields(self.kind.value):
+            if f.kind == "pair":
+                s = f.spec
+                parts = []
+                for i, comp in enumerate(s.components):
+                    label = f"{s.label} {comp} [{s.unit}] · paper {_fmt(f.default[i])}"
+                    parts.append(NumberField(label, f.default[i], s.lo, s.hi, s.unit,
+                                             self._changed, name=f"{f.name}-{i}"))  # fmt: skip
+                self.gain_fields[f.name] = parts
+                rows += [p.panel for p in parts]
+            else:
+                labels = [f.name] if f.kind == "flag" else [f"{f.name} pitch", f"{f.name} yaw"]
+                values = [f.default] if f.kind == "flag" else list(f.default)
+                boxes = [pn.widgets.Checkbox(name=f"{lab} · paper {v}", value=v)
+                         for lab, v in zip(labels, values, strict=True)]  # fmt: skip
+                for box in boxes:
+                    box.param.watch(lambda _: self._changed(), "value")
+                self.gain_fields[f.name] = boxes
+                rows += boxes
+        self.gains_box.objects = rows
+        self._changed()
+
+    def gains(self) -> dict[str, object]:
+        out: dict[str, object] = {}
+        for f in controller_fields(self.kind.value):
+            widgets = self.gain_fields[f.name]
+            values = [w.value for w in widgets]
+            out[f.name] = values[0] if f.kind == "flag" else values
+        return out
+
+    # -- reference ----------------------------------------------------------------------
+    _REFERENCE_FIELDS: ClassVar[dict[str, list[tuple]]] = {
+        "paper": [],
+        "constant": [("psi", "ψ*", 0.4, -1.0, 1.2, "rad"), ("phi", "φ*", 0.5, -2.8, 2.8, "rad")],
+        "step": [
+            ("psi_start", "ψ start", 0.0, -1.0, 1.2, "rad"),
+            ("psi_end", "ψ end", 0.4, -1.0, 1.2, "rad"),
+            ("psi_time", "ψ step time", 1.0, 0.0, 400.0, "s"),
+            ("phi_start", "φ start", 0.0, -2.8, 2.8, "rad"),
+            ("phi_end", "φ end", 0.5, -2.8, 2.8, "rad"),
+            ("phi_time", "φ step time", 5.0, 0.0, 400.0, "s"),
+            ("rise", "rise time (both)", 1.0, 0.01, 20.0, "s"),
+        ],
+        "multisine": [
+            ("psi_offset", "ψ offset", 0.4, -1.0, 1.2, "rad"),
+            ("psi_amp", "ψ amplitude", 0.2, 0.0, 1.0, "rad"),
+            ("psi_freq", "ψ frequency", 0.2, 0.0, 5.0, "rad/s"),
+            ("phi_offset", "φ offset", 0.0, -2.8, 2.8, "rad"),
+            ("phi_amp", "φ amplitude", 0.5, 0.0, 2.5, "rad"),
+            ("phi_freq", "φ frequency", 0.1, 0.0, 5.0, "rad/s"),
+        ],
+    }
+
+    def _rebuild_reference(self) -> None:
+        self.reference_fields = {
+            key: NumberField(f"{label} [{unit}]", v, lo, hi, unit, self._changed,
+                             name=f"ref-{key}")
+            for key, label, v, lo, hi, unit in self._REFERENCE_FIELDS[self.reference.value]
+        }  # fmt: skip
+        self.reference_box.objects = [f.panel for f in self.reference_fields.values()]
+        self._changed()
+
+    def reference_args(self) -> dict[str, object]:
+        v = {k: f.value for k, f in self.reference_fields.items()}
+        kind = self.reference.value
+        if kind == "step":
+            rise = v.pop("rise")
+            return v | {"psi_rise": rise, "phi_rise": rise}
+        if kind == "multisine":
+            return {
+                "psi_offset": v["psi_offset"], "phi_offset": v["phi_offset"],
+                "psi_sines": [[v["psi_amp"], v["psi_freq"]]] if v["psi_amp"] else [],
+                "phi_sines": [[v["phi_amp"], v["phi_freq"]]] if v["phi_amp"] else [],
+            }  # fmt: skip
+        return v
+
+    # -- all ----------------------------------------------------------------------------
+    def settings(self) -> Settings:
+        errors = {n: f.value / 100.0 for n, f in self.errors.items() if f.value}
+        return Settings(
+            controller=self.kind.value, gains=self.gains(),
+            reference=self.reference.value, reference_args=self.reference_args(),
+            duration=float(self.duration.value), dt=self.dt.value / 1000.0,
+            spread=self.spread.value / 100.0, seed=int(self.seed.value), errors=errors,
+            noise_psi=self.noise_psi.value / 1000.0, noise_phi=self.noise_phi.value / 1000.0,
+            encoder_counts=int(self.encoder.value),
+        )  # fmt: skip
+
+    def panel(self) -> pn.Column:
+        card = dict(sizing_mode="stretch_width", margin=(4, 0))
+        return pn.Column(
+            pn.Card(self.kind, self.gains_box, self.reset, title="Controller", **card),
+            pn.Card(self.reference, self.reference_box, title="Reference", **card),
+            pn.Card(self.duration.panel, self.dt, title="Run", **card),
+            pn.Card(self.spread.panel, self.seed.panel,
+                    *[f.panel for f in self.errors.values()],
+                    title="Plant vs the controller's model", collapsed=True, **card),
+            pn.Card(self.noise_psi.panel, self.noise_phi.panel, self.encoder, self.estimator,
+                    title="Sensors", collapsed=True, **card),
+            sizing_mode="stretch_width",
+        )  # fmt: skip

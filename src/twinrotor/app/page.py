@@ -1,0 +1,186 @@
+"""The page: controls on the left; rig, metrics, poles, plots and export on the right.
+
+Every input change reruns the whole compiled simulation (``runs.run``). A run expected
+to take longer than :data:`PROGRESS_AFTER` shows a progress bar first: the bar is sent to
+the browser, then the run starts on the next tick. A run that fails (a diverging state,
+a controller error, a config the library refuses) leaves the last good run on screen and
+shows the simulator's message above the plots.
+"""
+
+from __future__ import annotations
+
+import time
+
+import panel as pn
+
+from twinrotor import ConfigError, ParameterError, Parameters
+from twinrotor.app import runs
+from twinrotor.app.animation import RigAnimation
+from twinrotor.app.controls import Controls
+from twinrotor.app.export import Export
+from twinrotor.app.views import MAX_PINS, TimePlots, metrics_html, poles_html
+
+__all__ = ["TuningApp"]
+
+PROGRESS_AFTER = 0.3  # s of expected wall time
+RUN_ERRORS = (RuntimeError, ConfigError, ParameterError, ValueError)  # SimulationDiverged,
+# ControllerError are RuntimeErrors; every message is the library's own
+
+CSS = """
+table.metrics, table.poles {border-collapse: collapse; font-size: 13px;}
+table.metrics th, table.metrics td, table.poles th, table.poles td
+  {border-bottom: 1px solid #ddd; padding: 2px 8px; text-align: right;}
+table.metrics tbody th {text-align: left; font-weight: normal;}
+p.note {font-size: 11px; color: #555;}
+"""
+
+
+class TuningApp:
+    """One browser session of ``twinrotor app``."""
+
+    def __init__(self) -> None:
+        self.nominal = Parameters()
+        self.current: runs.AppRun | None = None
+        self.pins: list[tuple[str, runs.AppRun]] = []
+        self._seconds_per_sim_second = 0.002
+        self.status = pn.pane.Alert("", alert_type="danger", visible=False,
+                                    css_classes=["run-error"], sizing_mode="stretch_width")
+        self.progress = pn.indicators.Progress(active=True, visible=False, width=300,
+                                               css_classes=["run-progress"])  # fmt: skip
+        self.progress_text = pn.pane.HTML("", visible=False)
+        self.timing = pn.pane.HTML("", css_classes=["run-timing"],
+                                   styles={"font-size": "11px", "color": "#555"})
+        self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS])
+        self.poles = pn.pane.HTML("", css_classes=["poles-pane"], stylesheets=[CSS])
+        self.plots = TimePlots(self.nominal.u_max)
+        self.rig = RigAnimation(self.nominal, self._frame)
+        self.export = Export()
+        self.pin_button = pn.widgets.Button(name="Pin this run", button_type="primary",
+                                            css_classes=["pin-run"])  # fmt: skip
+        self.pin_button.on_click(lambda _: self.pin())
+        self.clear_button = pn.widgets.Button(name="Clear pins", button_type="light")
+        self.clear_button.on_click(lambda _: self.clear_pins())
+        self.controls = Controls(self.request_run)
+        self._last_pole_point: tuple[float, float] | None = None
+        self._do_run()
+
+    # -- runs ---------------------------------------------------------------------------
+    def request_run(self) -> None:
+        settings = self.controls.settings()
+        expected = self._seconds_per_sim_second * settings.duration
+        doc = pn.state.curdoc
+        if expected > PROGRESS_AFTER and doc is not None and doc.session_context is not None:
+            self.progress.visible = self.progress_text.visible = True
+            self.progress_text.object = (
+                f"simulating {settings.duration:g} s at dt = {settings.dt * 1000:g} ms "
+                f"(about {expected:.1f} s) …"
+            )
+            doc.add_next_tick_callback(self._do_run)
+        else:
+            self._do_run()
+
+    def _do_run(self) -> None:
+        settings = self.controls.settings()
+        start = time.perf_counter()
+        try:
+            run = runs.run(settings)
+        except RUN_ERRORS as exc:
+            self._fail(exc)
+            return
+        finally:
+            self.progress.visible = self.progress_text.visible = False
+        wall = time.perf_counter() - start
+        self._seconds_per_sim_second = max(wall, 1e-3) / settings.duration
+        self.current = run
+        self.status.visible = False
+        self.plots.show(run)
+        self.rig.show(run)
+        self.export.show(run)
+        self.metrics.object = metrics_html(run, self.pins)
+        self._last_pole_point = None
+        self._update_poles()
+        self.timing.object = (
+            f"last run: {settings.duration:g} s simulated in {1000 * run.result.wall_time:.0f} ms"
+            f" (compiled loop), {1000 * wall:.0f} ms with the page's preparation"
+        )
+
+    def _fail(self, exc: BaseException) -> None:
+        kind = type(exc).__name__
+        self.status.object = (
+            f"**This run failed** ({kind}): {exc}  \nThe plots show the last run that worked; "
+            "change an input to try again."
+        )
+        self.status.visible = True
+
+    # -- animation time -> cursor and poles ----------------------------------------------
+    def _frame(self, k: int) -> None:
+        self.plots.cursor(self.rig.time())
+        if self.rig.player.direction == 0:  # paused or scrubbing: poles follow
+            self._update_poles()
+
+    def _update_poles(self) -> None:
+        if self.current is None:
+            return
+        f = self.current.frames
+        k = min(self.rig.player.value, len(f["t"]) - 1)
+        point = (round(float(f["psi_ref"][k]), 3), round(float(f["phi_ref"][k]), 3))
+        if point == self._last_pole_point:
+            return
+        self._last_pole_point = point
+        cfg = self.current.result.config
+        plant = self._poles(cfg.params, *point)
+        model = None
+        if cfg.controller.params != cfg.params:
+            model = self._poles(cfg.controller.params, *point)
+        self.poles.object = poles_html(*point, plant, model)
+
+    @staticmethod
+    def _poles(params: Parameters, psi: float, phi: float):
+        try:
+            return runs.poles_at(params, psi, phi)
+        except (ValueError, ImportError) as exc:  # TrimError is a ValueError
+            return str(exc)
+
+    # -- pins ---------------------------------------------------------------------------
+    def pin(self) -> None:
+        if self.current is None:
+            return
+        s = self.current.settings
+        label = f"pin {len(self.pins) + 1}: {s.controller}"
+        self.pins = [*self.pins, (label, self.current)][-MAX_PINS:]
+        self._show_pins()
+
+    def clear_pins(self) -> None:
+        self.pins = []
+        self._show_pins()
+
+    def _show_pins(self) -> None:
+        for slot in range(MAX_PINS):
+            self.plots.pin(slot, self.pins[slot][1] if slot < len(self.pins) else None)
+        self.metrics.object = metrics_html(self.current, self.pins)
+
+    # -- layout -------------------------------------------------------------------------
+    def panel(self) -> pn.viewable.Viewable:
+        header = pn.pane.HTML(
+            "<h2 style='margin:4px 0'>twinrotor: tune the TRMS cascade</h2>"
+            "<span style='font-size:12px'>Every change reruns the nonlinear simulation. "
+            "Slider labels give units and the paper's value; type a value in the box to set "
+            "it exactly.</span>"
+        )
+        right = pn.Column(
+            pn.Row(
+                self.rig.panel(),
+                pn.Column("### Metrics", self.metrics,
+                          pn.Row(self.pin_button, self.clear_button)),
+                pn.Column("### Poles of the linearization", self.poles),
+            ),
+            self.status,
+            pn.Row(self.progress, self.progress_text),
+            *[pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.plots.figures],
+            self.timing,
+            self.export.panel(),
+            sizing_mode="stretch_width",
+        )
+        left = pn.Column(self.controls.panel(), width=380)
+        return pn.Column(header, pn.Row(left, right, sizing_mode="stretch_width"),
+                         sizing_mode="stretch_width")

@@ -1,0 +1,150 @@
+"""The time plots (Bokeh), the metrics table and the poles table of the page.
+
+The five plots share one ColumnDataSource (``name="curves"``) holding the decimated
+curves of the current run, and one x range; a vertical line follows the animation's
+time. Pinned runs live in sources ``pin0`` ... (up to :data:`MAX_PINS`), drawn dashed.
+"""
+
+from __future__ import annotations
+
+import html
+
+import numpy as np
+from bokeh.models import BoxAnnotation, ColumnDataSource, Range1d, Span
+from bokeh.plotting import figure
+
+from twinrotor.app.runs import CURVES, METRIC_ROWS, AppRun
+
+__all__ = ["MAX_PINS", "TimePlots", "metrics_html", "poles_html"]
+
+MAX_PINS = 5
+PIN_COLORS = ("#7f7f7f", "#9467bd", "#8c564b", "#e377c2", "#bcbd22")
+PINNED = ("psi", "phi", "e_psi", "e_phi")
+BLUE, RED = "#1f77b4", "#d62728"
+
+
+def _empty(names) -> dict[str, list]:
+    data: dict[str, list] = {}
+    for n in names:
+        data[n], data["t_" + n] = [], []
+    return data
+
+
+class TimePlots:
+    """ψ, φ against references; the errors; the voltages in their band; rotor speeds."""
+
+    def __init__(self, u_max: float) -> None:
+        self.source = ColumnDataSource(_empty(CURVES), name="curves")
+        self.pins = [ColumnDataSource(_empty(PINNED), name=f"pin{i}") for i in range(MAX_PINS)]
+        self.x_range = Range1d(0.0, 60.0)
+        self.cursors: list[Span] = []
+        spec = (
+            ("ψ pitch [rad]", (("psi", BLUE, "ψ"), ("psi_ref", "black", "ψ*"))),
+            ("φ yaw [rad]", (("phi", RED, "φ"), ("phi_ref", "black", "φ*"))),
+            ("errors q* − q [rad]", (("e_psi", BLUE, "e_ψ"), ("e_phi", RED, "e_φ"))),
+            ("voltages [V]", (("u_m", BLUE, "u_m"), ("u_t", RED, "u_t"))),
+            ("rotor speeds [rad/s]", (("omega_m", BLUE, "ω_m"), ("omega_t", RED, "ω_t"))),
+        )
+        self.figures = []
+        for title, lines in spec:
+            fig = figure(
+                height=190, sizing_mode="stretch_width", x_range=self.x_range, title=title,
+                tools="xpan,xwheel_zoom,box_zoom,reset,save", toolbar_location="right",
+                output_backend="canvas",
+            )  # fmt: skip
+            for col, color, label in lines:
+                dash = "dashed" if col.endswith("_ref") else "solid"
+                fig.line(f"t_{col}", col, source=self.source, color=color, line_width=1.5,
+                         line_dash=dash, legend_label=label)  # fmt: skip
+                if col in PINNED:
+                    for i, pin in enumerate(self.pins):
+                        fig.line(f"t_{col}", col, source=pin, color=PIN_COLORS[i],
+                                 line_dash="dotdash", line_width=1.2)
+            if title.startswith("voltages"):
+                fig.add_layout(BoxAnnotation(bottom=-u_max, top=u_max, fill_color="green",
+                                             fill_alpha=0.07))  # fmt: skip
+                for level in (-u_max, u_max):
+                    fig.add_layout(Span(location=level, dimension="width", line_color="green",
+                                        line_dash="dashed", line_width=1))  # fmt: skip
+            cursor = Span(location=0.0, dimension="height", line_color="orange", line_width=2)
+            fig.add_layout(cursor)
+            self.cursors.append(cursor)
+            fig.legend.location = "top_right"
+            fig.legend.orientation = "horizontal"
+            fig.legend.label_text_font_size = "9pt"
+            fig.legend.click_policy = "hide"
+            fig.legend.background_fill_alpha = 0.6
+            fig.xaxis.axis_label = "t [s]" if title.startswith("rotor") else None
+            self.figures.append(fig)
+
+    def show(self, run: AppRun) -> None:
+        self.source.data = {k: np.asarray(v) for k, v in run.curves.items()}
+        self.x_range.start, self.x_range.end = 0.0, run.result.config.duration
+
+    def pin(self, slot: int, run: AppRun | None) -> None:
+        if run is None:
+            self.pins[slot].data = _empty(PINNED)
+            return
+        self.pins[slot].data = {k: v for k, v in run.curves.items()
+                                if k in PINNED or k[2:] in PINNED}  # fmt: skip
+
+    def cursor(self, t: float) -> None:
+        for span in self.cursors:
+            span.location = t
+
+
+def _cell(value: float, scale: float) -> str:
+    shown = "—" if not np.isfinite(value) else f"{value * scale:.4g}"
+    return f'<td data-value="{value!r}">{shown}</td>'
+
+
+def metrics_html(run: AppRun | None, pins: list[tuple[str, AppRun]]) -> str:
+    """The metrics table: this run, then the pinned runs; raw values in ``data-value``."""
+    if run is None:
+        return "<p>no run yet</p>"
+    settle = run.result.config.options.settle_time
+    head = "".join(
+        f'<th style="color:{PIN_COLORS[i]}">{html.escape(label)}</th>'
+        for i, (label, _) in enumerate(pins)
+    )
+    rows = []
+    for key, label, unit, scale in METRIC_ROWS:
+        cells = _cell(run.metrics[key], scale) + "".join(
+            _cell(p.metrics[key], scale) for _, p in pins
+        )
+        rows.append(f'<tr data-metric="{key}"><th>{html.escape(label)}</th>'
+                    f"<td>{html.escape(unit)}</td>{cells}</tr>")  # fmt: skip
+    return (
+        '<table class="metrics"><thead><tr><th>metric</th><th>unit</th><th>this run</th>'
+        f"{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+        f"<p class='note'>settled: t ≥ {settle:g} s; settling time: last entry into "
+        f"|e| ≤ {run.result.config.options.band:g} rad; energy ∫u² dt</p>"
+    )
+
+
+def _pole_rows(poles: np.ndarray) -> str:
+    rows = []
+    for s in poles:
+        wn = abs(s)
+        zeta = -s.real / wn if wn > 0 else float("nan")
+        imag = f"{s.imag:+.4f}j" if s.imag else ""
+        rows.append(f"<tr><td>{s.real:+.4f}{imag}</td><td>{wn:.4f}</td><td>{zeta:.3f}</td></tr>")
+    return "".join(rows)
+
+
+def poles_html(psi: float, phi: float, plant: np.ndarray | str,
+               model: np.ndarray | str | None) -> str:  # fmt: skip
+    """Open-loop poles at the trim (psi, phi): the plant's, and the controller model's when
+    it differs. A string instead of poles is the trim's or linearization's message."""
+    out = [f"<p>trim at ψ* = {psi:+.3f} rad, φ* = {phi:+.3f} rad (the reference at the "
+           "animation's time); open loop, 1/s</p>"]  # fmt: skip
+    for title, poles in (("plant", plant), ("controller's model", model)):
+        if poles is None:
+            continue
+        if isinstance(poles, str):
+            out.append(f"<p><b>{title}</b>: {html.escape(poles)}</p>")
+            continue
+        out.append(f'<table class="poles" data-which="{title}"><thead><tr><th>{title}: pole'
+                   "</th><th>ω_n</th><th>ζ</th></tr></thead>"
+                   f"<tbody>{_pole_rows(poles)}</tbody></table>")  # fmt: skip
+    return "".join(out)
