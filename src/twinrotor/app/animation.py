@@ -45,9 +45,11 @@ def _multi(parts: tuple[str, ...], geo: dict) -> dict[str, list]:
 class RigAnimation:
     """Two Bokeh views of the rig, a player (play/pause/scrub) and a readout line."""
 
-    def __init__(self, params: Parameters, on_frame: Callable[[int], None]) -> None:
+    def __init__(self, params: Parameters, on_frame: Callable[[int], None],
+                 soon: Callable[[Callable[[], None]], None]) -> None:  # fmt: skip
         self._p = params
         self._on_frame = on_frame
+        self._soon = soon  # runs a Bokeh update with the document's lock
         self.run: AppRun | None = None
         reach = rig_reach(params)
         self.sources = {}
@@ -68,15 +70,15 @@ class RigAnimation:
             self.sources[view], self.sources[view + "_ref"] = parts, ref
             self.figures.append(fig)
         self.player = pn.widgets.Player(
-            name="frame", start=0, end=1, value=0, interval=int(FRAME_DT * 1000),
+            label="frame", start=0, end=1, value=0, interval=int(FRAME_DT * 1000),
             loop_policy="once", show_loop_controls=False, width=400,
             css_classes=["rig-player"],
         )  # fmt: skip
-        self.speed = pn.widgets.Select(name="speed", options=SPEEDS, value=1, width=120)
+        self.speed = pn.widgets.Select(label="speed", options=SPEEDS, value=1, width=120)
         self.speed.param.watch(lambda e: setattr(self.player, "step", e.new), "value")
         self.readout = pn.pane.HTML("", css_classes=["rig-readout"], width=540,
                                     styles={"font-family": "monospace", "font-size": "12px"})
-        self.player.param.watch(lambda e: self.draw(e.new), "value")
+        self.player.param.watch(lambda _: self._soon(self.draw_current), "value")
 
     def show(self, run: AppRun) -> None:
         """A new run: keep the frame's time if the run is long enough, else the last frame."""
@@ -85,17 +87,17 @@ class RigAnimation:
         n = len(run.frames["t"])
         frame = min(round(t_old / FRAME_DT), n - 1)
         self.player.end = n - 1
-        if self.player.value != frame:
-            self.player.value = frame  # draws through the watcher
-        else:
-            self.draw(frame)
+        self.player.value = frame
+        self.draw_current()
 
     def time(self) -> float:
         return 0.0 if self.run is None else float(self.run.frames["t"][self.player.value])
 
-    def draw(self, k: int) -> None:
+    def draw_current(self) -> None:
+        """Draw the player's frame."""
         if self.run is None:
             return
+        k = self.player.value
         f = {name: v[min(k, len(v) - 1)] for name, v in self.run.frames.items()}
         x = np.array([f["psi"], f["phi"], f["dpsi"], f["dphi"], f["omega_m"], f["omega_t"]])
         ref = np.array([f["psi_ref"], f["phi_ref"]])
@@ -106,7 +108,7 @@ class RigAnimation:
             xs, ys = geo[f"{view}_ref"]
             self.sources[view + "_ref"].data = {"x": xs, "y": ys}
         self.readout.object = (
-            f'<span data-frame="{k}" data-t="{f["t"]!r}">t = {f["t"]:6.2f} s · '
+            f'<span data-frame="{k}" data-t="{float(f["t"])!r}">t = {f["t"]:6.2f} s · '
             f"ψ = {f['psi']:+.3f} (ψ* {f['psi_ref']:+.3f}) · φ = {f['phi']:+.3f} "
             f"(φ* {f['phi_ref']:+.3f}) rad · u = ({f['u_m']:+.2f}, {f['u_t']:+.2f}) V · "
             f"ω = ({f['omega_m']:+.0f}, {f['omega_t']:+.0f}) rad/s</span>"

@@ -46,7 +46,7 @@ class NumberField:
         step = _step(lo, hi, integer)
         start = math.floor(lo / step) * step
         self.slider = pn.widgets.FloatSlider(
-            name=label, start=start, end=hi, step=step, value=float(value),
+            label=label, start=start, end=hi, step=step, value=float(value),
             show_value=False, sizing_mode="stretch_width", css_classes=[f"slider-{name}"],
         )  # fmt: skip
         self.text = pn.widgets.TextInput(value=_fmt(value), width=90, css_classes=[f"text-{name}"])
@@ -97,23 +97,24 @@ class Controls:
     def __init__(self, on_change: Callable[[], None]) -> None:
         self._on_change = on_change
         self.kind = pn.widgets.Select(
-            name="Controller", options=list(CONTROLLERS), value="cascade",
+            label="Controller", options=list(CONTROLLERS), value="cascade",
             css_classes=["select-controller"],
         )  # fmt: skip
         self.kind.param.watch(lambda _: self._rebuild_gains(), "value")
         self.gains_box = pn.Column(sizing_mode="stretch_width")
-        self.reset = pn.widgets.Button(name="Reset to the paper's gains", button_type="light")
+        self.reset = pn.widgets.Button(label="Reset to the paper's gains", button_type="light")
         self.reset.on_click(lambda _: self._rebuild_gains())
         self.reference = pn.widgets.Select(
-            name="Reference", options=["paper", "step", "multisine", "constant"], value="paper"
+            label="Reference", options=["paper", "step", "multisine", "constant"], value="paper"
         )
         self.reference.param.watch(lambda _: self._rebuild_reference(), "value")
         self.reference_box = pn.Column(sizing_mode="stretch_width")
         self.duration = NumberField("Duration [s]", 60, 1, 400, "s", self._changed, True,
                                     name="duration")  # fmt: skip
         self.dt = pn.widgets.Select(
-            name="Controller period [ms]", value=1.0,
+            label="Controller period [ms]", value=1.0,
             options=[0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0],
+            css_classes=["select-dt"],
         )  # fmt: skip
         self.dt.param.watch(lambda _: self._changed(), "value")
         self.spread = NumberField("Global spread of the plant [%]", 0, 0, 50, "%",
@@ -128,7 +129,7 @@ class Controls:
         self.noise_phi = NumberField("φ noise std [mrad]", 0, 0, 20, "mrad", self._changed,
                                      name="noise-phi")  # fmt: skip
         self.encoder = pn.widgets.Select(
-            name="Encoder resolution [counts/rev]", value=0,
+            label="Encoder resolution [counts/rev]", value=0,
             options={"ideal": 0, "4096": 4096, "2048": 2048, "1024": 1024, "512": 512,
                      "256": 256, "128": 128},
         )  # fmt: skip
@@ -136,7 +137,7 @@ class Controls:
         # RATE ESTIMATOR: twinrotor has none yet, so the controller reads the exact rates.
         # When an estimator exists, its selector goes here (and into Settings).
         self.estimator = pn.widgets.Select(
-            name="Rate estimator", options=["exact (simulator only; no estimator yet)"],
+            label="Rate estimator", options=["exact (simulator only; no estimator yet)"],
             disabled=True,
         )  # fmt: skip
         self.gain_fields: dict[str, list[NumberField] | list[pn.widgets.Checkbox]] = {}
@@ -167,7 +168,7 @@ class Controls:
             else:
                 labels = [f.name] if f.kind == "flag" else [f"{f.name} pitch", f"{f.name} yaw"]
                 values = [f.default] if f.kind == "flag" else list(f.default)
-                boxes = [pn.widgets.Checkbox(name=f"{lab} · paper {v}", value=v)
+                boxes = [pn.widgets.Checkbox(label=f"{lab} · paper {v}", value=v)
                          for lab, v in zip(labels, values, strict=True)]  # fmt: skip
                 for box in boxes:
                     box.param.watch(lambda _: self._changed(), "value")

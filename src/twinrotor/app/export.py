@@ -35,9 +35,9 @@ class Export:
             callback=self._csv, filename="trajectory.csv", label="Download trajectory CSV",
             button_type="success", css_classes=["download-csv"], embed=False,
         )  # fmt: skip
-        self.command = pn.widgets.TextInput(name="Command", value="", width=420,
+        self.command = pn.widgets.TextInput(label="Command", value="", width=420,
                                             css_classes=["command-line"])  # fmt: skip
-        self.copy = pn.widgets.Button(name="Copy as command", css_classes=["copy-command"])
+        self.copy = pn.widgets.Button(label="Copy as command", css_classes=["copy-command"])
         self.copy.js_on_click(args={"cmd": self.command, "btn": self.copy}, code=_COPY_JS)
 
     def show(self, run: AppRun) -> None:

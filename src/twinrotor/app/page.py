@@ -1,8 +1,11 @@
 """The page: controls on the left; rig, metrics, poles, plots and export on the right.
 
-Every input change reruns the whole compiled simulation (``runs.run``). A run expected
-to take longer than :data:`PROGRESS_AFTER` shows a progress bar first: the bar is sent to
-the browser, then the run starts on the next tick. A run that fails (a diverging state,
+Every input change reruns the whole compiled simulation (``runs.run``). Widget callbacks
+may run outside the Bokeh document's lock, so every change of a Bokeh model (plots, rig)
+happens in a next-tick callback of the session (``_soon``), which holds it; changes that
+arrive while one is pending are merged into it. A run expected to take longer than
+:data:`PROGRESS_AFTER` shows a progress bar first: the bar is sent to the browser, then
+the run starts on the tick after. A run that fails (a diverging state,
 a controller error, a config the library refuses) leaves the last good run on screen and
 shows the simulator's message above the plots.
 """
@@ -10,6 +13,7 @@ shows the simulator's message above the plots.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import panel as pn
 
@@ -52,30 +56,52 @@ class TuningApp:
                                    styles={"font-size": "11px", "color": "#555"})
         self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS])
         self.poles = pn.pane.HTML("", css_classes=["poles-pane"], stylesheets=[CSS])
-        self.plots = TimePlots(self.nominal.u_max)
-        self.rig = RigAnimation(self.nominal, self._frame)
         self.export = Export()
-        self.pin_button = pn.widgets.Button(name="Pin this run", button_type="primary",
+        self.pin_button = pn.widgets.Button(label="Pin this run", button_type="primary",
                                             css_classes=["pin-run"])  # fmt: skip
         self.pin_button.on_click(lambda _: self.pin())
-        self.clear_button = pn.widgets.Button(name="Clear pins", button_type="light")
+        self.clear_button = pn.widgets.Button(label="Clear pins", button_type="light")
         self.clear_button.on_click(lambda _: self.clear_pins())
+        self._doc = pn.state.curdoc
+        self._pending: set[str] = set()
+        self.plots = TimePlots(self.nominal.u_max)
+        self.rig = RigAnimation(self.nominal, self._frame, self._soon)
         self.controls = Controls(self.request_run)
         self._last_pole_point: tuple[float, float] | None = None
         self._do_run()
 
+    def _soon(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` with the document's lock: on the next tick in a server session (once,
+        however often it is asked for before then), at once elsewhere (Jupyter, tests)."""
+        doc = self._doc
+        if doc is None or doc.session_context is None:
+            fn()
+            return
+        key = fn.__qualname__
+        if key in self._pending:
+            return
+        self._pending.add(key)
+
+        def tick() -> None:
+            self._pending.discard(key)
+            fn()
+
+        doc.add_next_tick_callback(tick)
+
     # -- runs ---------------------------------------------------------------------------
     def request_run(self) -> None:
+        self._soon(self._start_run)
+
+    def _start_run(self) -> None:
         settings = self.controls.settings()
         expected = self._seconds_per_sim_second * settings.duration
-        doc = pn.state.curdoc
-        if expected > PROGRESS_AFTER and doc is not None and doc.session_context is not None:
+        if expected > PROGRESS_AFTER and self._doc is not None:
             self.progress.visible = self.progress_text.visible = True
             self.progress_text.object = (
                 f"simulating {settings.duration:g} s at dt = {settings.dt * 1000:g} ms "
                 f"(about {expected:.1f} s) …"
             )
-            doc.add_next_tick_callback(self._do_run)
+            self._soon(self._do_run)
         else:
             self._do_run()
 
@@ -100,8 +126,9 @@ class TuningApp:
         self._last_pole_point = None
         self._update_poles()
         self.timing.object = (
-            f"last run: {settings.duration:g} s simulated in {1000 * run.result.wall_time:.0f} ms"
-            f" (compiled loop), {1000 * wall:.0f} ms with the page's preparation"
+            f"<span>last run: {settings.duration:g} s simulated in "
+            f"{1000 * run.result.wall_time:.0f} ms (compiled loop), {1000 * wall:.0f} ms with "
+            "the page's preparation</span>"
         )
 
     def _fail(self, exc: BaseException) -> None:

@@ -66,7 +66,8 @@ class TimePlots:
                 for level in (-u_max, u_max):
                     fig.add_layout(Span(location=level, dimension="width", line_color="green",
                                         line_dash="dashed", line_width=1))  # fmt: skip
-            cursor = Span(location=0.0, dimension="height", line_color="orange", line_width=2)
+            cursor = Span(location=0.0, dimension="height", line_color="orange", line_width=2,
+                          name=f"cursor{len(self.cursors)}")  # fmt: skip
             fig.add_layout(cursor)
             self.cursors.append(cursor)
             fig.legend.location = "top_right"

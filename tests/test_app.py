@@ -1,0 +1,346 @@
+"""The browser app (``twinrotor app``): its pure parts, its CLI, and the page in Chromium.
+
+The browser tests start ``twinrotor app`` on a free port in a subprocess, drive Debian's
+headless chromium with Playwright and read every number back from the page (the plots'
+data sources, the metrics table's ``data-value`` cells). They are skipped, with the
+reason, when chromium or Playwright is missing. Screenshots go to docs/images/app-*.png.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twinrotor import Parameters
+from twinrotor.app.gains import GAIN_TABLE, controller_fields
+from twinrotor.app.runs import METRIC_ROWS, Settings, config_tables, minmax_decimate
+from twinrotor.config import from_dict
+from twinrotor.control.designs import CONTROLLERS, CascadeController
+from twinrotor.sampling import sample_parameters
+
+ROOT = Path(__file__).resolve().parents[1]
+IMAGES = ROOT / "docs" / "images"
+CHROMIUM = shutil.which("chromium")
+CHROMIUM_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--no-first-run",
+]  # fmt: skip
+
+
+# -- pure parts (no browser) ---------------------------------------------------------------
+def test_controller_fields_give_each_designs_own_table():
+    """Every registered design's fields, at their defaults, are the design's to_table()."""
+    for kind, design in CONTROLLERS.items():
+        table = {"kind": kind}
+        for f in controller_fields(kind):
+            table[f.name] = list(f.default) if isinstance(f.default, tuple) else f.default
+        assert table == design().to_table(), kind
+
+
+def test_a_design_added_later_gets_fallback_sliders(monkeypatch):
+    @dataclasses.dataclass(frozen=True)
+    class Robust(CascadeController):
+        rho: tuple[float, float] = (0.3, 2.0)
+        name = "robust-test"
+
+    monkeypatch.setitem(CONTROLLERS, "robust-test", Robust)
+    fields = {f.name: f for f in controller_fields("robust-test")}
+    assert set(fields) == {"kp_e", "kd_m", "kp_m", "rho"}
+    assert fields["kp_e"].spec is GAIN_TABLE["kp_e"]
+    rho = fields["rho"].spec
+    assert rho.lo <= 0.3 and rho.hi >= 2.0 and "unit" in rho.unit
+
+
+def test_minmax_decimate_keeps_every_peak():
+    t = np.linspace(0.0, 10.0, 100_001)
+    y = np.sin(3 * t) + (np.arange(t.size) == 31_337) * 5.0  # one spike
+    td, yd = minmax_decimate(t, y, 500)
+    assert len(td) == 1001 and np.all(np.diff(td) >= 0)
+    assert yd.max() == y.max() and yd.min() == y.min() and td[-1] == t[-1]
+    # every kept sample is a sample of the original
+    idx = np.searchsorted(t, td)
+    np.testing.assert_array_equal(y[idx], yd)
+    short = np.arange(5.0)
+    assert minmax_decimate(short, short, 500)[1] is short
+
+
+def test_plant_error_goes_to_the_plant_and_the_model_stays_nominal():
+    s = Settings(spread=0.1, seed=7, errors={"l_t": 0.1, "C_Tm_pos": -0.2})
+    cfg = from_dict(config_tables(s))
+    drawn = sample_parameters(np.random.default_rng(7), Parameters(), 0.1)
+    assert cfg.params.l_t == pytest.approx(drawn.l_t * 1.1, rel=1e-15)
+    assert cfg.params.C_Tm_pos == pytest.approx(drawn.C_Tm_pos * 0.8, rel=1e-15)
+    assert cfg.params.k_um == drawn.k_um
+    assert cfg.controller.params == Parameters()
+    assert from_dict(config_tables(Settings())).controller.params == cfg.controller.params
+
+
+def test_cli_app_bad_port_missing_panel_and_host_warning(monkeypatch, capsys):
+    from twinrotor import app
+    from twinrotor.cli import main
+
+    assert main(["app", "--port", "70000"]) == 2
+    assert "70000" in capsys.readouterr().err
+    calls = []
+    monkeypatch.setattr(app, "serve", lambda **kw: calls.append(kw))
+    assert main(["app", "--host", "0.0.0.0", "--no-browser", "--port", "5123"]) == 0
+    assert "warning: --host 0.0.0.0" in capsys.readouterr().err
+    assert calls == [{"port": 5123, "host": "0.0.0.0", "open_browser": False}]
+    monkeypatch.setitem(sys.modules, "panel", None)  # import panel -> ImportError
+    assert main(["app"]) == 2
+    assert "pip install '.[app]'" in capsys.readouterr().err
+
+
+def test_failed_run_keeps_the_last_good_one_and_recovers():
+    pytest.importorskip("panel")
+    from twinrotor.app.page import TuningApp
+
+    app = TuningApp()
+    good = app.current.metrics["e_psi_rms"]
+    app.controls.dt.value = 500.0  # ms: RK4 at 0.5 s diverges (simulator's message)
+    assert app.status.visible and "diverged" in app.status.object
+    assert app.current.metrics["e_psi_rms"] == good
+    app.controls.dt.value = 1.0
+    assert not app.status.visible and app.current.metrics["e_psi_rms"] == good
+
+
+# -- the page in Chromium ------------------------------------------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server():
+    if CHROMIUM is None:
+        pytest.skip("chromium is not installed (apt-get install chromium, see .ci/run)")
+    pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    pytest.importorskip("panel", reason="the app extra is not installed")
+    port = _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "twinrotor.cli", "app", "--port", str(port), "--no-browser"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=ROOT,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}/"
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            with contextlib.suppress(OSError):
+                urllib.request.urlopen(url, timeout=60).close()  # makes a session: warm-up
+                break
+            if proc.poll() is not None or time.monotonic() > deadline:
+                out = proc.stdout.read().decode() if proc.poll() is not None else ""
+                pytest.fail(f"twinrotor app did not come up at {url}: {out}")
+            time.sleep(0.5)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def browser(server):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, server):
+    """A fresh session; fails the test on any console error or page error."""
+    ctx = browser.new_context(viewport={"width": 1500, "height": 1250}, accept_downloads=True)
+    pg = ctx.new_page()
+    pg.set_default_timeout(60_000)
+    errors: list[str] = []
+    pg.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(server, timeout=120_000)
+    pg.wait_for_function(f"() => {_CURVES} && {_CURVES}.data.psi.length > 0")
+    pg.locator("tr[data-metric] td[data-value]").first.wait_for()
+    yield pg
+    ctx.close()
+    assert errors == [], errors
+
+
+_CURVES = (
+    "(window.Bokeh && Bokeh.documents.length && "
+    "Bokeh.documents[0].get_model_by_name('curves'))"
+)
+_SUM = (
+    "Array.from(Bokeh.documents[0].get_model_by_name('{}').data['{}'])"
+    ".reduce((a, b) => a + b, 0)"
+)
+
+
+def _sum(page, source: str = "curves", column: str = "psi") -> float:
+    return page.evaluate(f"() => {_SUM.format(source, column)}")
+
+
+def _metrics(page, column: int = 0) -> dict[str, float]:
+    out = {}
+    for key, *_ in METRIC_ROWS:
+        cell = page.locator(f"tr[data-metric={key}] td[data-value]").nth(column)
+        out[key] = float(cell.get_attribute("data-value"))
+    return out
+
+
+def _rms(page) -> str:
+    return page.locator("tr[data-metric=e_psi_rms] td[data-value]").first.get_attribute(
+        "data-value"
+    )
+
+
+def _wait_for_new_run(page, old_sum: float, old_rms: str) -> float:
+    """Seconds until the plotted ψ data differs from ``old_sum``; then waits for the
+    metrics table too (it is a separate message) to leave ``old_rms``."""
+    start = time.perf_counter()
+    page.wait_for_function(f"() => {_SUM.format('curves', 'psi')} !== {old_sum!r}",
+                           polling="raf", timeout=30_000)  # fmt: skip
+    seconds = time.perf_counter() - start
+    deadline = time.monotonic() + 15
+    while _rms(page) == old_rms and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return seconds
+
+
+def _drag(page, css: str, dx: float) -> float:
+    """Drag a slider's handle by dx px; seconds from the release to the new plotted data."""
+    before, rms = _sum(page), _rms(page)
+    box = page.locator(f"{css} .noUi-handle").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + dx, y, steps=4)
+    page.mouse.up()
+    return _wait_for_new_run(page, before, rms)
+
+
+@pytest.mark.slow
+def test_slider_reruns_plots_and_metrics_and_pins(page):
+    IMAGES.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=IMAGES / "app-overview.png", full_page=True)
+    first = _metrics(page)
+    psi_sum = _sum(page)
+    assert page.locator(".text-kp_e-0 input").input_value() == "10.5"
+    seconds, server = [], []
+    for dx in (60, -30, 45, -50, 40):
+        seconds.append(_drag(page, ".slider-kp_e-0", dx))
+        server.append(page.locator(".run-timing span").inner_text().split("s simulated in ")[1])
+    print(f"\nslider release -> new plotted data: {', '.join(f'{s:.3f}' for s in seconds)} s "
+          f"(median {statistics.median(seconds):.3f} s); server side: {'; '.join(server)}")
+    gain = float(page.locator(".text-kp_e-0 input").input_value())
+    assert gain != 10.5 and 0.1 <= gain <= 60.0
+    second = _metrics(page)
+    assert _sum(page) != psi_sum
+    assert second["e_psi_rms"] != first["e_psi_rms"]
+    assert second["u_t_energy"] != first["u_t_energy"] or second["u_m_energy"] != first[
+        "u_m_energy"
+    ]
+    page.locator(".pin-run button").click()
+    page.wait_for_function(f"() => {_SUM.format('pin0', 'psi')} === {_sum(page)!r}")
+    _drag(page, ".slider-kp_m-0", 80)
+    pinned = _metrics(page, column=1)
+    assert pinned == second  # the pin column keeps the pinned run's numbers
+    assert _metrics(page)["e_psi_rms"] != second["e_psi_rms"]
+    page.screenshot(path=IMAGES / "app-pinned.png", full_page=True)
+
+
+@pytest.mark.slow
+def test_animation_plays_and_moves_the_plot_cursor(page):
+    frame = page.locator(".rig-readout [data-frame]")
+    assert frame.get_attribute("data-frame") == "0"
+    buttons = page.locator(".rig-player button")
+    buttons.nth(5).click()  # play (buttons: slower, first, back, reverse, pause, play, ...)
+    deadline = time.monotonic() + 30
+    while int(frame.get_attribute("data-frame")) < 10 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    buttons.nth(4).click()  # pause
+    cursor_js = "() => Bokeh.documents[0].get_model_by_name('cursor0').location"
+    deadline = time.monotonic() + 10  # frames sent before the pause may still arrive
+    while True:
+        k, t = int(frame.get_attribute("data-frame")), float(frame.get_attribute("data-t"))
+        if page.evaluate(cursor_js) == t or time.monotonic() > deadline:
+            break
+        time.sleep(0.3)
+    assert k >= 10 and t == pytest.approx(0.05 * k, abs=1e-9)
+    assert page.evaluate(cursor_js) == pytest.approx(t, abs=1e-12)
+    psi_side = page.evaluate("() => Bokeh.documents[0].get_model_by_name('rig_side').data.ys[0]")
+    psi_shown = float(page.locator(".rig-readout span").inner_text().split("ψ = ")[1].split()[0])
+    slope = (psi_side[1] - psi_side[0])  # beam from tail (-l_t) to main (+l_m): sum * sin psi
+    assert slope == pytest.approx((0.246 + 0.282) * math.sin(psi_shown), abs=2e-3)
+
+
+@pytest.mark.slow
+def test_export_reproduces_the_page_with_the_cli(page, tmp_path):
+    page.get_by_text("Plant vs the controller's model").click()
+    for css, value in ((".text-spread input", "10"), (".text-seed input", "3"),
+                       (".text-kp_e-1 input", "7.5")):  # fmt: skip
+        before, rms = _sum(page), _rms(page)
+        page.locator(css).fill(value)
+        page.locator(css).press("Enter")
+        _wait_for_new_run(page, before, rms)
+    shown = _metrics(page)
+    with page.expect_download(timeout=60_000) as info:
+        page.locator(".download-config").get_by_role("button").click()
+    config = tmp_path / info.value.suggested_filename
+    info.value.save_as(config)
+    command = page.locator(".command-line input").input_value()
+    assert command == f"twinrotor simulate --config {config.name}"
+    with page.expect_download(timeout=60_000) as info:
+        page.locator(".download-csv").get_by_role("button").click()
+    csv = tmp_path / "page.csv"
+    info.value.save_as(csv)
+    args = [*command.split()[1:], "--no-plots", "--out", "out"]
+    done = subprocess.run([sys.executable, "-m", "twinrotor.cli", *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())["metrics"]
+    for key, value in shown.items():
+        assert metrics[key] == pytest.approx(value, rel=1e-12, abs=1e-15, nan_ok=True), key
+    assert csv.read_bytes() == (tmp_path / "out" / "trajectory.csv").read_bytes()
+    assert "[controller.parameters]" in config.read_text() or "preset" in config.read_text()
+
+
+@pytest.mark.slow
+def test_bad_input_is_refused_and_a_diverging_run_is_reported(page):
+    before = _metrics(page)
+    field = page.locator(".text-kp_e-1 input")
+    field.fill("75")
+    field.press("Enter")
+    message = page.get_by_text("refused: 75 is not in [0.1, 60] 1/s")
+    message.wait_for(state="visible")
+    assert _metrics(page) == before
+    psi_sum = _sum(page)
+    page.locator(".select-dt select").select_option("500.0")
+    alert = page.locator(".run-error")
+    page.get_by_text("simulation diverged at t =").wait_for(state="visible")
+    page.screenshot(path=IMAGES / "app-errors.png", full_page=False)
+    assert _sum(page) == psi_sum and _metrics(page) == before
+    page.locator(".select-dt select").select_option("1.0")
+    alert.wait_for(state="hidden")
+    field.fill("6.2")
+    field.press("Enter")
+    message.wait_for(state="hidden")
+    assert _metrics(page) == before and os.path.exists(IMAGES / "app-errors.png")
