@@ -102,7 +102,7 @@ class Controls:
         )  # fmt: skip
         self.kind.param.watch(lambda _: self._rebuild_gains(), "value")
         self.gains_box = pn.Column(sizing_mode="stretch_width")
-        self.reset = pn.widgets.Button(label="Reset to the paper's gains", button_type="light")
+        self.reset = pn.widgets.Button(label="Reset to the paper's gains", color="light")
         self.reset.on_click(lambda _: self._rebuild_gains())
         self.reference = pn.widgets.Select(
             label="Reference", options=["paper", "step", "multisine", "constant"], value="paper"

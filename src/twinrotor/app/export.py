@@ -29,11 +29,11 @@ class Export:
         self.run: AppRun | None = None
         self.config = pn.widgets.FileDownload(
             callback=self._config, filename="twinrotor.toml", label="Download config.toml",
-            button_type="success", css_classes=["download-config"], embed=False,
+            color="success", css_classes=["download-config"], embed=False,
         )  # fmt: skip
         self.csv = pn.widgets.FileDownload(
             callback=self._csv, filename="trajectory.csv", label="Download trajectory CSV",
-            button_type="success", css_classes=["download-csv"], embed=False,
+            color="success", css_classes=["download-csv"], embed=False,
         )  # fmt: skip
         self.command = pn.widgets.TextInput(label="Command", value="", width=420,
                                             css_classes=["command-line"])  # fmt: skip

@@ -57,10 +57,10 @@ class TuningApp:
         self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS])
         self.poles = pn.pane.HTML("", css_classes=["poles-pane"], stylesheets=[CSS])
         self.export = Export()
-        self.pin_button = pn.widgets.Button(label="Pin this run", button_type="primary",
+        self.pin_button = pn.widgets.Button(label="Pin this run", color="primary",
                                             css_classes=["pin-run"])  # fmt: skip
         self.pin_button.on_click(lambda _: self.pin())
-        self.clear_button = pn.widgets.Button(label="Clear pins", button_type="light")
+        self.clear_button = pn.widgets.Button(label="Clear pins", color="light")
         self.clear_button.on_click(lambda _: self.clear_pins())
         self._doc = pn.state.curdoc
         self._pending: set[str] = set()
