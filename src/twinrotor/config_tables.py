@@ -36,7 +36,7 @@ __all__ = [
     "REFERENCE_KINDS",
     "TABLES",
     "json_schema",
-    "key",
+    "key_properties",
     "markdown_reference",
 ]
 
@@ -155,7 +155,8 @@ def keys_of(table: type) -> list[dataclasses.Field]:
 
 
 # -- derived: JSON Schema and the README's key table ---------------------------------------
-def _properties(table: type) -> dict[str, Any]:
+def key_properties(table: type) -> dict[str, Any]:
+    """The JSON Schema of each key of a declared table (type, bounds, description, unit)."""
     schema = msgspec.json.schema(table)
     body = schema["$defs"][table.__name__] if "$defs" in schema else schema
     props = {k: v for k, v in body.get("properties", {}).items()
@@ -164,7 +165,7 @@ def _properties(table: type) -> dict[str, Any]:
 
 
 def _kind_schema(kind: str, table: type, extra: dict[str, Any], default: str) -> dict[str, Any]:
-    props = {"kind": {"const": kind}, **_properties(table), **extra}
+    props = {"kind": {"const": kind}, **key_properties(table), **extra}
     return {"type": "object", "title": kind, "description": (table.__doc__ or "").split("\n")[0],
             "properties": props, "required": [] if kind == default else ["kind"],
             "additionalProperties": False}
@@ -172,7 +173,7 @@ def _kind_schema(kind: str, table: type, extra: dict[str, Any], default: str) ->
 
 def json_schema() -> dict[str, Any]:
     """A JSON Schema (draft 2020-12) of a run configuration, from the declarations."""
-    model_props = _properties(ModelTable)
+    model_props = key_properties(ModelTable)
     controller_model = {
         "preset": model_props["preset"],
         "parameters": {**model_props["parameters"],
@@ -181,7 +182,7 @@ def json_schema() -> dict[str, Any]:
     properties: dict[str, Any] = {}
     for name, table in TABLES.items():
         properties[name] = {"type": "object", "description": table.__doc__.split("\n")[0],
-                            "properties": _properties(table), "additionalProperties": False}
+                            "properties": key_properties(table), "additionalProperties": False}
     properties["controller"] = {
         "description": "``[controller]``: the law and its gains (default kind 'cascade')",
         "oneOf": [_kind_schema(k, d, controller_model, DEFAULT_CONTROLLER)
@@ -223,7 +224,7 @@ def markdown_reference() -> str:
     lines = ["| table | key | default | unit | bounds | meaning |", "|---|---|---|---|---|---|"]
 
     def rows(label: str, table: type, instance: Any) -> None:
-        props = _properties(table)
+        props = key_properties(table)
         for f in keys_of(table):
             lines.append(_row(label, f, getattr(instance, f.name), props.get(f.name, {})))
 
@@ -231,7 +232,7 @@ def markdown_reference() -> str:
         rows(f"`[{name}]`", table, table())
     for kind, table in REFERENCE_KINDS.items():
         rows(f'`[reference]` kind = "{kind}"', table, table())
-    model = _properties(ModelTable)
+    model = key_properties(ModelTable)
     for name in CONTROLLER_MODEL_KEYS:
         lines.append(_row("`[controller]` (any kind)", _field(ModelTable, name),
                           getattr(ModelTable(), name), model[name]))
