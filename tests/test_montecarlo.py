@@ -12,7 +12,7 @@ import pytest
 
 import twinrotor
 from twinrotor import cli
-from twinrotor.cli_montecarlo import INTERRUPTED, add_parser
+from twinrotor.cli.montecarlo import INTERRUPTED, add_parser
 from twinrotor.config import ConfigError, from_dict
 from twinrotor.montecarlo import (
     MonteCarloInterrupted,

@@ -1,30 +1,17 @@
-"""Command line: ``twinrotor simulate`` (and the studies built on it). Thin by design:
-parse, call the library, write files, print a summary."""
+"""``twinrotor simulate``: one closed-loop run, its files and a summary table."""
 
 from __future__ import annotations
 
 import argparse
-import sys
-import time
-from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from twinrotor.config import ConfigError
-from twinrotor.control.base import ControllerError
-from twinrotor.parameters import PRESETS, ParameterError
+from twinrotor.cli._common import default_out
+from twinrotor.parameters import PRESETS
 
-__all__ = ["main"]
-
-USER_ERRORS: tuple[type[BaseException], ...] = (
-    ConfigError, ParameterError, ControllerError, ValueError, FileExistsError, OSError,
-)  # fmt: skip
+__all__ = ["add_parser"]
 
 
-def default_out(command: str) -> Path:
-    return Path("twinrotor-out") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-def _add_simulate(sub) -> None:
+def add_parser(sub) -> None:
     p = sub.add_parser(
         "simulate",
         help="run one closed-loop simulation (default: the paper's Section 4 over 400 s)",
@@ -87,38 +74,3 @@ def _summary(result) -> str:
             f"{100 * m[f'{u}_sat_fraction']:13.2f}%{m[f'{u}_energy']:14.3f}"
         )
     return "\n".join(rows)
-
-
-def _commands() -> list[Callable]:
-    from twinrotor import cli_compare, cli_montecarlo
-
-    return [_add_simulate, cli_compare.add_parser, cli_montecarlo.add_parser]
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="twinrotor", description="Twin Rotor MIMO System: simulation and studies."
-    )
-    sub = parser.add_subparsers(dest="command", required=True)
-    for add in _commands():
-        add(sub)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return args.handler(args)
-    except KeyboardInterrupt:
-        print("twinrotor: interrupted", file=sys.stderr)
-        return 130
-    except USER_ERRORS as exc:
-        print(f"twinrotor: error: {exc}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:  # SimulationDiverged and friends
-        print(f"twinrotor: error: {exc}", file=sys.stderr)
-        return 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

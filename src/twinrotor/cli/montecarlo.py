@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
+
+from twinrotor.cli._common import default_out
 
 __all__ = ["add_parser", "montecarlo"]
 
@@ -59,7 +60,7 @@ def montecarlo(args: argparse.Namespace) -> int:
     """Handler of ``twinrotor montecarlo``; returns the exit code (130 on Ctrl-C)."""
     from twinrotor.montecarlo import MonteCarloInterrupted, run_montecarlo
 
-    out = args.out or Path("twinrotor-out") / f"montecarlo-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = args.out or default_out("montecarlo")
     try:
         result = run_montecarlo(
             args.config, runs=args.runs, seed=args.seed, uncertainty=args.uncertainty,

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twinrotor.cli._common import default_out
 from twinrotor.config import ConfigError, load_config
 from twinrotor.control.base import ControllerDesign
 from twinrotor.control.designs import CONTROLLERS
@@ -57,7 +58,6 @@ def _designs(args: argparse.Namespace) -> dict[str, ControllerDesign]:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from twinrotor.cli import default_out
     from twinrotor.compare import compare, default_scenarios
     from twinrotor.output import atomic_folder, check_out_folder
 

@@ -1,0 +1,51 @@
+"""Command line: ``twinrotor simulate | compare | montecarlo``. Thin by design: parse,
+call the library, write files, print a summary.
+
+Each subcommand is a module with ``add_parser(sub)``, which adds its subparser and sets
+``handler`` (a function of the parsed arguments returning the exit code). A new command
+is one module and one entry in :data:`COMMANDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from twinrotor import __version__
+from twinrotor.cli import compare, montecarlo, simulate
+from twinrotor.cli._common import USER_ERRORS
+
+__all__ = ["COMMANDS", "build_parser", "main"]
+
+COMMANDS: list[Callable[[argparse._SubParsersAction], object]] = [
+    simulate.add_parser,
+    compare.add_parser,
+    montecarlo.add_parser,
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="twinrotor", description="Twin Rotor MIMO System: simulation and studies."
+    )
+    parser.add_argument("--version", action="version", version=f"twinrotor {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in COMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except KeyboardInterrupt:
+        print("twinrotor: interrupted", file=sys.stderr)
+        return 130
+    except USER_ERRORS as exc:
+        print(f"twinrotor: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # SimulationDiverged and friends
+        print(f"twinrotor: error: {exc}", file=sys.stderr)
+        return 1
