@@ -137,6 +137,8 @@ def test_existing_output_folder_is_not_overwritten_without_asking(tmp_path, caps
     assert main(["simulate", "--duration", "0.01", "--out", str(out), "--no-plots"]) == 2
     assert "exists and is not empty" in capsys.readouterr().err
     assert (out / "keep.txt").read_text() == "mine"
+    # --overwrite replaces only a folder of twinrotor's own files (issue 11, item 1)
     assert main(["simulate", "--duration", "0.01", "--out", str(out), "--no-plots",
-                 "--overwrite"]) == 0
-    assert not (out / "keep.txt").exists()
+                 "--overwrite"]) == 2
+    assert "did not write (keep.txt)" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "mine"

@@ -5,49 +5,20 @@ well and opens directly in pandas, polars, R (arrow), Julia and MATLAB without a
 of our own. Both files are written by pyarrow (the CSV with the shortest decimal form
 that reads back to the same float64, so it is exact too).
 
-Folders are written atomically: everything goes into a hidden sibling folder that is
-renamed into place at the end, so an error never leaves a half-written output folder.
+Folders are written atomically and never replace a user's files: see
+:mod:`twinrotor.folders`.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
+from twinrotor.folders import atomic_folder, check_out_folder
 from twinrotor.simulation.layout import SIGNALS
 from twinrotor.simulation.run import Result
 
 __all__ = ["atomic_folder", "check_out_folder", "write_result"]
-
-
-def check_out_folder(out: Path, *, overwrite: bool = False) -> None:
-    """Refuse an existing, non-empty output folder unless ``overwrite`` (before any work)."""
-    out = Path(out)
-    if out.exists() and not overwrite and any(out.iterdir()):
-        raise FileExistsError(f"output folder {str(out)!r} exists and is not empty "
-                              "(use --overwrite to replace it)")
-
-
-@contextmanager
-def atomic_folder(out: Path, *, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a temporary folder that becomes ``out`` if the block finishes without error."""
-    out = Path(out)
-    check_out_folder(out, overwrite=overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(tmp, out)
 
 
 def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("csv", "parquet")

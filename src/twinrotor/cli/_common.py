@@ -5,11 +5,11 @@ Imported by the subcommand modules and by ``twinrotor.cli``; imports none of the
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from twinrotor.config import ConfigError
 from twinrotor.control.base import ControllerError
+from twinrotor.folders import reserve_default
 from twinrotor.parameters import ParameterError
 
 __all__ = ["USER_ERRORS", "default_out"]
@@ -20,4 +20,6 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
 
 
 def default_out(command: str) -> Path:
-    return Path("twinrotor-out") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
+    """A new, empty ``twinrotor-out/COMMAND-TIME[-N]`` folder, unique even for two runs
+    started in the same second (for commands that write in place, like montecarlo)."""
+    return reserve_default(command)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from twinrotor.cli._common import default_out
 from twinrotor.config import ConfigError, load_config
 from twinrotor.control.base import ControllerDesign
 from twinrotor.control.designs import CONTROLLERS
@@ -59,7 +58,7 @@ def _designs(args: argparse.Namespace) -> dict[str, ControllerDesign]:
 
 def _compare(args: argparse.Namespace) -> int:
     from twinrotor.compare import compare, default_scenarios
-    from twinrotor.output import atomic_folder, check_out_folder
+    from twinrotor.output import atomic_folder
 
     designs = _designs(args)
     scenarios = default_scenarios()
@@ -71,18 +70,16 @@ def _compare(args: argparse.Namespace) -> int:
                 raise ConfigError(f"--scenarios: unknown scenario {name!r} "
                                   f"(known: {', '.join(known)})")
         scenarios = [known[n] for n in wanted]
-    out = args.out or default_out("compare")
-    check_out_folder(out, overwrite=args.overwrite)
     records: dict = {}
-    table = compare(designs, scenarios, records=records)
-    markdown = _markdown(table, scenarios)
-    with atomic_folder(out, overwrite=True) as tmp:
-        table.to_csv(tmp / "comparison.csv", index=False)
-        (tmp / "comparison.md").write_text(markdown)
+    with atomic_folder(args.out, command="compare", overwrite=args.overwrite) as stage:
+        table = compare(designs, scenarios, records=records)
+        markdown = _markdown(table, scenarios)
+        table.to_csv(stage.tmp / "comparison.csv", index=False)
+        (stage.tmp / "comparison.md").write_text(markdown)
         if not args.no_plots:
-            _overlays(records, scenarios, list(designs), tmp)
+            _overlays(records, scenarios, list(designs), stage.tmp)
     print(markdown)
-    print(f"files written to {out}/")
+    print(f"files written to {stage.out}/")
     return 0
 
 

@@ -51,7 +51,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--csv", action="store_true", help="also write runs.csv")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out folder")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an --out folder of twinrotor's files")
+    p.add_argument("--resume", action="store_true",
+                   help="finish the interrupted study in --out: runs only its missing chunks "
+                        "(same config required); the result equals an uninterrupted study")
     p.set_defaults(handler=montecarlo)
     return p
 
@@ -60,6 +64,8 @@ def montecarlo(args: argparse.Namespace) -> int:
     """Handler of ``twinrotor montecarlo``; returns the exit code (130 on Ctrl-C)."""
     from twinrotor.montecarlo import MonteCarloInterrupted, run_montecarlo
 
+    if args.resume and args.out is None:
+        raise ValueError("--resume needs --out, the folder of the interrupted study")
     out = args.out or default_out("montecarlo")
     try:
         result = run_montecarlo(
@@ -68,11 +74,18 @@ def montecarlo(args: argparse.Namespace) -> int:
             band=args.band, after=args.after, duration=args.duration,
             scheduler=args.scheduler, chunk_size=args.chunk_size, threads=args.threads,
             progress=not args.no_progress, out_dir=out, csv=args.csv,
-            plots=not args.no_plots, overwrite=args.overwrite,
+            plots=not args.no_plots, overwrite=args.overwrite, resume=args.resume,
         )  # fmt: skip
     except MonteCarloInterrupted as exc:
-        print(f"twinrotor: {exc}", file=sys.stderr)
+        print(f"twinrotor: {exc}; finish it with --resume --out {out}", file=sys.stderr)
         return INTERRUPTED
+    except BaseException:
+        if args.out is None and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # the default folder reserved for this run
+        raise
     print(result)
+    if args.resume:
+        print(f"resumed: {result.resumed_chunks} of {result.summary['chunks']} chunks "
+              "were on disk")
     print(f"files written to {out}/")
     return 0

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from twinrotor.cli._common import default_out
 from twinrotor.parameters import PRESETS
 
 __all__ = ["add_parser"]
@@ -32,21 +31,20 @@ def add_parser(sub) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from twinrotor.output import atomic_folder, check_out_folder, write_result
+    from twinrotor.output import atomic_folder, write_result
     from twinrotor.simulation.run import resolve_config, simulate
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)
-    out = args.out or default_out("simulate")
-    check_out_folder(out, overwrite=args.overwrite)
-    result = simulate(cfg, record_every=args.every)
-    with atomic_folder(out, overwrite=True) as tmp:
-        write_result(result, tmp)
+    with atomic_folder(args.out, command="simulate", overwrite=args.overwrite) as stage:
+        result = simulate(cfg, record_every=args.every)
+        write_result(result, stage.tmp)
         if not args.no_plots:
             from twinrotor.plotting import save_paper_figures
 
-            save_paper_figures(result, tmp, formats=("png", "pdf") if args.pdf else ("png",))
+            save_paper_figures(result, stage.tmp,
+                               formats=("png", "pdf") if args.pdf else ("png",))
     print(_summary(result))
-    print(f"files written to {out}/")
+    print(f"files written to {stage.out}/")
     return 0
 
 

@@ -16,9 +16,13 @@ the base config's ``[sensors]``, ``[actuators]``, ``[disturbance]`` and ``[simul
 tables; the study's own settings from its ``[montecarlo]`` table (see
 :mod:`twinrotor.montecarlo.settings`).
 
-With ``out_dir``, each finished chunk's rows are written at once to
-``out_dir/chunks/part-XXXX.parquet``; Ctrl-C raises :class:`MonteCarloInterrupted`
-(a KeyboardInterrupt) naming them. A finished study leaves ``runs.parquet`` (and
+With ``out_dir``, the study is written in place (one run at a time holds the folder's
+lock; see :mod:`twinrotor.folders`): ``config.toml`` first, then each finished chunk's
+rows and errors at once to ``out_dir/chunks/part-XXXX.parquet`` and ``errors-XXXX.npy``;
+Ctrl-C raises :class:`MonteCarloInterrupted` (a KeyboardInterrupt) naming them, and
+``resume=True`` (``--resume``) later runs only the missing chunks of the same study (its
+config must be identical), with a result equal bit for bit to an uninterrupted one.
+A finished study leaves ``runs.parquet`` (and
 ``runs.csv`` with ``csv=True``), ``summary.json``, ``summary.txt``, ``envelope.parquet``,
 ``config.toml`` (base config plus ``[montecarlo]``: reruns the study),
 ``mc_envelope.png`` and ``mc_histograms.png``.
@@ -26,9 +30,9 @@ With ``out_dir``, each finished chunk's rows are written at once to
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-import shutil
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -39,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from twinrotor.config import ConfigError, SimulationConfig
-from twinrotor.output import check_out_folder
+from twinrotor.folders import FolderError, FolderLock, check_out_folder, remove_own, write_manifest
 from twinrotor.simulation.run import resolve_config
 
 from . import engine
@@ -101,6 +105,7 @@ class MonteCarloResult:
     wall_time: float
     backend: str
     out_dir: Path | None = None
+    resumed_chunks: int = 0  # chunks read back from disk by resume=True
 
     def envelope_frame(self):  # -> pandas.DataFrame
         """The envelope as a table: ``t`` then the quantile columns."""
@@ -125,18 +130,48 @@ def _study(config: Any) -> tuple[SimulationConfig | dict | None, dict[str, Any]]
     return config, {}
 
 
-def _prepare_out(out_dir: Path, overwrite: bool) -> Path:
+def _study_toml(cfg: SimulationConfig, settings: MonteCarloSettings) -> str:
+    import tomli_w
+
+    return tomli_w.dumps(cfg.to_dict() | {"montecarlo": settings.to_table()})
+
+
+def _same_study(a: str, b: str) -> bool:
+    """Equal studies (chunk size and scheduler aside: they change no number)."""
+    import tomllib
+
+    da, db = tomllib.loads(a), tomllib.loads(b)
+    for d in (da, db):
+        for key in ("chunk_size", "scheduler"):
+            d.get("montecarlo", {}).pop(key, None)
+    return da == db
+
+
+def _prepare_out(out_dir: Path, overwrite: bool, resume: bool, study: str) -> dict | None:
+    """Check (and for --overwrite empty) ``out_dir``; the manifest resumed, or None."""
     out_dir = Path(out_dir)
-    check_out_folder(out_dir, overwrite=overwrite)
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    chunk_dir = out_dir / "chunks"
-    chunk_dir.mkdir(parents=True, exist_ok=True)
-    return chunk_dir
+    manifest = check_out_folder(out_dir, overwrite=overwrite, resume=resume)
+    if resume:
+        if manifest is None or manifest.get("command") != "montecarlo":
+            raise FolderError(f"--resume: {str(out_dir)!r} holds no Monte Carlo study")
+        if manifest.get("complete"):
+            raise FolderError(f"--resume: the study in {str(out_dir)!r} is complete")
+        try:
+            stored = (out_dir / "config.toml").read_text()
+        except OSError:
+            stored = ""
+        if not _same_study(stored, study):
+            raise FolderError(f"--resume: the study config differs from the one in "
+                              f"{str(out_dir / 'config.toml')!r}; resume with that file "
+                              "(--config) or start a new study")
+        return manifest
+    if manifest is not None:
+        remove_own(out_dir, manifest)
+    return None
 
 
 def _write_atomic(frame, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".tmp-{path.name}")
     try:
         frame.to_parquet(tmp, index=False)
         os.replace(tmp, path)
@@ -165,6 +200,7 @@ def run_montecarlo(
     csv: bool = False,
     plots: bool = True,
     overwrite: bool = False,
+    resume: bool = False,
 ) -> MonteCarloResult:
     """Run a Monte Carlo robustness study of ``config``'s closed loop.
 
@@ -190,9 +226,9 @@ def run_montecarlo(
     progress
         True: a tqdm bar on stderr; a callable: called with the number of finished runs
         after each chunk; False: silent.
-    out_dir, csv, plots, overwrite
+    out_dir, csv, plots, overwrite, resume
         Where to write the results (see the module docstring); also CSV; figures;
-        replace a non-empty ``out_dir``.
+        replace a folder of twinrotor's files; finish an interrupted study in ``out_dir``.
 
     Raises
     ------
@@ -220,24 +256,75 @@ def run_montecarlo(
     if target is not None:  # connect before anything is written or drawn
         client, owned = engine.connect(target)
     try:
-        return _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite)
+        return _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite,
+                    resume)
     finally:
         if owned:
             client.close()
 
 
-def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite
+def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite, resume
          ) -> MonteCarloResult:
+    study = _study_toml(cfg, settings)
+    if out_dir is None:
+        if resume:
+            raise ValueError("resume needs the output folder of the interrupted study")
+        return _execute(cfg, settings, client, threads, progress, None, None, csv, plots)
+    out_dir = Path(out_dir)
+    check_out_folder(out_dir, overwrite=overwrite, resume=resume)  # before creating anything
+    created = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with FolderLock(out_dir):  # then again, holding the folder
+            manifest = _prepare_out(out_dir, overwrite, resume, study)
+            return _execute(cfg, settings, client, threads, progress, out_dir, manifest, csv,
+                            plots, study)
+    except BaseException:
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
+
+
+class _Folder:
+    """The in-place study folder: what this study wrote, listed in the manifest."""
+
+    def __init__(self, out_dir: Path, manifest: dict | None, chunk: int):
+        self.out_dir = out_dir
+        self.run_id = manifest["run_id"] if manifest else None
+        self.chunk = int(manifest.get("chunk_size", chunk)) if manifest else chunk
+        self.files = list(manifest["files"]) if manifest else []
+
+    def add(self, *rel: str, complete: bool = False) -> None:
+        self.files += [r for r in rel if r not in self.files]
+        data = write_manifest(self.out_dir, "montecarlo", complete=complete,
+                              run_id=self.run_id, files=self.files,
+                              extra={"chunk_size": self.chunk})
+        self.run_id = data["run_id"]
+
+    def drop_chunks(self) -> None:
+        for rel in [f for f in self.files if f.startswith("chunks/") and f != "chunks/"]:
+            (self.out_dir / rel).unlink(missing_ok=True)
+        self.files = [f for f in self.files if not f.startswith("chunks/")]
+        with contextlib.suppress(OSError):
+            (self.out_dir / "chunks").rmdir()
+
+
+def _load_chunk(chunk_dir: Path, i: int):
+    import pandas as pd
+
+    part, err = chunk_dir / f"part-{i:04d}.parquet", chunk_dir / f"errors-{i:04d}.npy"
+    if not (part.exists() and err.exists()):
+        return None
+    return pd.read_parquet(part), np.load(err)
+
+
+def _execute(cfg, settings, client, threads, progress, out_dir, manifest, csv, plots,
+             study: str = "") -> MonteCarloResult:
     import numba
     import pandas as pd
-    import tomli_w
     from tqdm import tqdm
 
     n = settings.runs
-    chunk_dir = _prepare_out(out_dir, overwrite) if out_dir is not None else None
-    if chunk_dir is not None:
-        study = cfg.to_dict() | {"montecarlo": settings.to_table()}
-        (chunk_dir.parent / "config.toml").write_text(tomli_w.dumps(study))
     draws = engine.draw(cfg, settings)
     every = engine.record_every(cfg, settings.envelope_points)
     if client is None:
@@ -247,24 +334,42 @@ def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrit
         workers = engine.n_worker_threads(client)
         backend = f"dask {client.scheduler.address}, {workers} worker threads"
     chunk = settings.chunk_size or engine.default_chunk(n, workers, local=client is None)
+    folder = _Folder(out_dir, manifest, chunk) if out_dir is not None else None
+    if folder is not None:
+        chunk = folder.chunk
     bounds = engine.chunk_bounds(n, chunk)
     rows = cfg.n_steps // every + 1
     errors = np.full((n, rows, 2), np.nan, np.float32)
     frames: dict[int, Any] = {}
     parts: list[Path] = []
-    done = 0
-    bar = tqdm(total=n, unit="run", desc="montecarlo", file=sys.stderr,
+    chunk_dir = None if out_dir is None else out_dir / "chunks"
+    if folder is not None:
+        if manifest is None:
+            (out_dir / "config.toml").write_text(study)
+            chunk_dir.mkdir(exist_ok=True)
+            folder.add("config.toml", "chunks/")
+        for i, (lo, hi) in enumerate(bounds):
+            loaded = _load_chunk(chunk_dir, i) if manifest is not None else None
+            if loaded is not None:
+                frames[i], errors[lo:hi] = loaded
+                parts.append(chunk_dir / f"part-{i:04d}.parquet")
+    todo = [i for i in range(len(bounds)) if i not in frames]
+    done = n - sum(bounds[i][1] - bounds[i][0] for i in todo)
+    bar = tqdm(total=n, initial=done, unit="run", desc="montecarlo", file=sys.stderr,
                disable=progress is not True, dynamic_ncols=True)
     start = time.perf_counter()
-    chunks = (engine.iter_local(cfg, draws, bounds, every, threads) if client is None
-              else engine.iter_dask(client, cfg, draws, bounds, every))
+    chunks = (engine.iter_local(cfg, draws, bounds, every, threads, only=todo)
+              if client is None else engine.iter_dask(client, cfg, draws, bounds, every,
+                                                      only=todo))
     try:
         for i, out in chunks:
             lo, hi = bounds[i]
             frames[i] = chunk_table(cfg, settings, draws, lo, out)
             errors[lo:hi] = out.errors
-            if chunk_dir is not None:
+            if folder is not None:
                 _write_atomic(frames[i], chunk_dir / f"part-{i:04d}.parquet")
+                _save_atomic(out.errors, chunk_dir / f"errors-{i:04d}.npy")
+                folder.add(f"chunks/part-{i:04d}.parquet", f"chunks/errors-{i:04d}.npy")
                 parts.append(chunk_dir / f"part-{i:04d}.parquet")
             done += hi - lo
             bar.update(hi - lo)
@@ -283,11 +388,22 @@ def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrit
     })  # fmt: skip
     t = np.arange(rows) * every * cfg.dt
     result = MonteCarloResult(cfg, settings, table, summary, t, errors, envelope(errors),
-                              wall, backend, None if out_dir is None else Path(out_dir))
-    if chunk_dir is not None:
-        write_outputs(result, chunk_dir.parent, csv=csv, plots=plots)
-        shutil.rmtree(chunk_dir)
+                              wall, backend, out_dir, len(bounds) - len(todo))
+    if folder is not None:
+        written = write_outputs(result, out_dir, csv=csv, plots=plots)
+        folder.drop_chunks()
+        folder.add(*(p.relative_to(out_dir).as_posix() for p in written), complete=True)
     return result
+
+
+def _save_atomic(array: np.ndarray, path: Path) -> None:
+    tmp = path.with_name(f".tmp-{path.name}")
+    try:
+        with tmp.open("wb") as fh:
+            np.save(fh, array)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def write_outputs(result: MonteCarloResult, folder: Path, *, csv: bool = False,

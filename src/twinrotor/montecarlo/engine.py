@@ -135,9 +135,11 @@ def default_chunk(n: int, workers: int, *, local: bool) -> int:
 
 
 def iter_local(cfg: SimulationConfig, draws: Draws, bounds: list[tuple[int, int]], every: int,
-               threads: int | None = None) -> Iterator[tuple[int, ChunkOutput]]:
-    """Chunks in order on this machine: (chunk index, output)."""
-    for i, (lo, hi) in enumerate(bounds):
+               threads: int | None = None, only: list[int] | None = None
+               ) -> Iterator[tuple[int, ChunkOutput]]:
+    """Chunks in order on this machine (those in ``only``, default all): (index, output)."""
+    for i in range(len(bounds)) if only is None else only:
+        lo, hi = bounds[i]
         yield i, run_chunk(cfg, draws.params[lo:hi], draws.initial_states[lo:hi],
                            draws.options[lo:hi], every, threads)
 
@@ -173,7 +175,7 @@ def n_worker_threads(client) -> int:
 
 
 def iter_dask(client, cfg: SimulationConfig, draws: Draws, bounds: list[tuple[int, int]],
-              every: int) -> Iterator[tuple[int, ChunkOutput]]:
+              every: int, only: list[int] | None = None) -> Iterator[tuple[int, ChunkOutput]]:
     """Chunks as they complete on a Dask cluster: (chunk index, output).
 
     Closing the iterator early (an error or Ctrl-C in the consumer) cancels the chunks
@@ -182,7 +184,8 @@ def iter_dask(client, cfg: SimulationConfig, draws: Draws, bounds: list[tuple[in
     from dask.distributed import as_completed
 
     futures = {}
-    for i, (lo, hi) in enumerate(bounds):
+    for i in range(len(bounds)) if only is None else only:
+        lo, hi = bounds[i]
         fut = client.submit(run_chunk, cfg, draws.params[lo:hi], draws.initial_states[lo:hi],
                             draws.options[lo:hi], every, pure=False)
         futures[fut] = i
