@@ -3,7 +3,8 @@
 Run:  python benchmarks/bench_speed.py            (full, about 10 min on 2 loaded cores)
       python benchmarks/bench_speed.py --quick    (20 s horizon, fewer repeats, ~2 min)
 
-Writes benchmarks/results/speed.json (or speed-quick.json) and prints a table. Figures
+Prints a table; with --out FILE also writes the raw figures as JSON (the README's come
+from --out benchmarks/results/speed.json). Figures
 are medians over ``--repeats`` (wall clock, perf_counter); a baseline that takes more
 than ``SLOW`` seconds is timed once. The machine is shared: the load average before and
 after is in the JSON, and ratios (measured back to back) are more telling than times.
@@ -482,10 +483,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true",
                     help="20 s accuracy horizon, 3 repeats, no N=1000 batch")
     ap.add_argument("--repeats", type=int, default=None, help="repeats (default 7, quick 3)")
-    ap.add_argument("--out", type=Path, default=None, help="JSON file to write")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="also write the raw figures to this JSON file (default: print only)")
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 7)
-    out_path = args.out or HERE / "results" / ("speed-quick.json" if args.quick else "speed.json")
+    out_path = args.out
     import control
     import numba
     import scipy
@@ -527,12 +529,13 @@ def main(argv: list[str] | None = None) -> int:
     r["goals"] = _goals(r)
     r["loadavg_after"] = os.getloadavg()
     r["bench_wall_s"] = time.perf_counter() - t_start
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text(json.dumps(r, indent=2) + "\n")
+    if out_path is not None:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        out_path.write_text(json.dumps(r, indent=2) + "\n")
     print()
     print_table(r)
-    print(f"\nload average before {r['loadavg_before']}, after {r['loadavg_after']}; "
-          f"wrote {out_path}")
+    print(f"\nload average before {r['loadavg_before']}, after {r['loadavg_after']}"
+          + (f"; wrote {out_path}" if out_path is not None else ""))
     return 0
 
 

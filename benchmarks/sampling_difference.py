@@ -4,11 +4,14 @@ Prints the numbers quoted in the README (section Accuracy):
     python benchmarks/sampling_difference.py
 """
 
+import argparse
+
 import numpy as np
 
 import twinrotor as tr
 from twinrotor.simulation.accuracy import integrate_continuous
 
+argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # --help, no options
 cfg = tr.simulate(duration=0.001).config
 times, states = integrate_continuous(cfg, np.zeros(6), 0.0, 20.0, rtol=1e-10, atol=1e-12)
 print("controller period | start (t < 10 s): psi, phi | settled (10 <= t <= 20 s): psi, phi")

@@ -74,7 +74,8 @@ def rollout(seconds: float = 60.0, dt: float = 0.01, substeps: int = 10,
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--seconds", type=float, default=60.0,
+                        help="simulated time of the rollout in s (default 60)")
     parser.add_argument("--frame", help="write the last frame to this PNG file")
     args = parser.parse_args()
     run = rollout(args.seconds, render=bool(args.frame))

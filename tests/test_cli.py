@@ -47,7 +47,9 @@ def test_trajectory_columns_are_exactly_the_paper_notes_ones(run_60s):
     csv = pd.read_csv(out / "trajectory.csv")
     assert list(csv.columns) == PAPER_COLUMNS == list(SIGNALS)
     parquet = pd.read_parquet(out / "trajectory.parquet")
-    np.testing.assert_allclose(csv.to_numpy(), parquet.to_numpy(), rtol=1e-9, atol=1e-12)
+    # the CSV keeps one row per 10 ms by default (--csv-every), the Parquet file every one
+    np.testing.assert_allclose(csv.to_numpy(), parquet.to_numpy()[::10], rtol=1e-9,
+                               atol=1e-12)
 
 
 def test_cli_run_meets_the_paper_acceptance(run_60s):

@@ -19,7 +19,7 @@ exceeded u_max, the longer of the two inputs'; ``status``: 0, or 1 for a run tha
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -150,12 +150,14 @@ def compare(
     dt: float = 1e-3,
     substeps: int = 1,
     records: dict[tuple[str, str], np.ndarray] | None = None,
+    progress: Callable[[str, str], None] | None = None,
 ) -> pd.DataFrame:
     """One row per (controller, scenario) with the metrics listed in the module docstring.
 
     ``controllers`` is a mapping label -> design or a sequence of designs (labelled by
     their ``name``); ``scenarios`` defaults to :func:`default_scenarios`. If ``records``
     is a dict, it receives the (decimated) record of each run under (label, scenario).
+    ``progress`` is called with (label, scenario name) after each run.
     """
     if not isinstance(controllers, Mapping):
         controllers = {c.name: c for c in controllers}
@@ -164,6 +166,8 @@ def compare(
     for scen in scenarios:
         for label, design in controllers.items():
             status, m, rec = run(design, scen, dt=dt, substeps=substeps)
+            if progress is not None:
+                progress(label, scen.name)
             if records is not None:
                 records[(label, scen.name)] = rec
             tail = rec[rec[:, 0] >= 0.9 * scen.duration]

@@ -21,24 +21,42 @@ from twinrotor.simulation.run import Result
 __all__ = ["atomic_folder", "check_out_folder", "write_result"]
 
 
-def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("csv", "parquet")
-                 ) -> list[Path]:
-    """Write trajectory, metrics and resolved config of ``result`` into ``folder``."""
-    import pyarrow as pa
-    import pyarrow.csv
+BLOCK_ROWS = 1 << 16  # rows per Parquet row group and per CSV block
+
+
+def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("csv", "parquet"),
+                 csv_every: int = 1) -> list[Path]:
+    """Write trajectory, metrics and resolved config of ``result`` into ``folder``.
+
+    The CSV keeps every ``csv_every``-th row of the record (the Parquet file all of them).
+    Both are written block by block, so writing needs little memory beyond the record.
+    """
     import pyarrow.parquet
 
+    if isinstance(csv_every, bool) or not isinstance(csv_every, int) or csv_every < 1:
+        raise ValueError(f"csv_every must be an integer >= 1, got {csv_every!r}")
     folder = Path(folder)
     written = []
-    table = pa.table({name: result.record[:, i] for i, name in enumerate(SIGNALS)})
+    record = result.record
     if "csv" in formats:
         written.append(folder / "trajectory.csv")
         with written[-1].open("wb") as fh:  # plain header, then the values as pyarrow writes them
             fh.write((",".join(SIGNALS) + "\n").encode())
-            pyarrow.csv.write_csv(table, fh, pyarrow.csv.WriteOptions(include_header=False))
+            step = BLOCK_ROWS * csv_every
+            for lo in range(0, record.shape[0], step):
+                _write_csv_block(record[lo:lo + step:csv_every], fh)
     if "parquet" in formats:
         written.append(folder / "trajectory.parquet")
-        pyarrow.parquet.write_table(table, written[-1])
+        writer = None
+        try:
+            for lo in range(0, max(1, record.shape[0]), BLOCK_ROWS):
+                table = _table(record[lo:lo + BLOCK_ROWS])
+                if writer is None:
+                    writer = pyarrow.parquet.ParquetWriter(written[-1], table.schema)
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
     written.append(folder / "metrics.json")
     cfg = result.config
     payload = {
@@ -54,3 +72,15 @@ def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("c
     written.append(folder / "config.toml")
     written[-1].write_text(cfg.to_toml())
     return written
+
+
+def _table(block):
+    import pyarrow as pa
+
+    return pa.table({name: block[:, i] for i, name in enumerate(SIGNALS)})
+
+
+def _write_csv_block(block, fh) -> None:
+    import pyarrow.csv
+
+    pyarrow.csv.write_csv(_table(block), fh, pyarrow.csv.WriteOptions(include_header=False))

@@ -5,6 +5,7 @@ Imported by the subcommand modules and by ``twinrotor.cli``; imports none of the
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from twinrotor.config import ConfigError
@@ -12,7 +13,7 @@ from twinrotor.control.base import ControllerError
 from twinrotor.folders import reserve_default
 from twinrotor.parameters import ParameterError
 
-__all__ = ["USER_ERRORS", "default_out"]
+__all__ = ["USER_ERRORS", "default_out", "positive_int"]
 
 USER_ERRORS: tuple[type[BaseException], ...] = (
     ConfigError, ParameterError, ControllerError, ValueError, FileExistsError, OSError,
@@ -23,3 +24,14 @@ def default_out(command: str) -> Path:
     """A new, empty ``twinrotor-out/COMMAND-TIME[-N]`` folder, unique even for two runs
     started in the same second (for commands that write in place, like montecarlo)."""
     return reserve_default(command)
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from twinrotor.config import ConfigError, load_config
+from twinrotor._progress import notice_if_slow
+from twinrotor.config import ConfigError, SimulationConfig, load_config, read_toml
 from twinrotor.control.base import ControllerDesign
 from twinrotor.control.designs import CONTROLLERS
 
@@ -26,7 +28,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "compare",
         help="run several controllers on the same scenarios; tables and overlay figures",
-        description="Compare controllers on the paper reference (nominal and with -15 %% "
+        description="Compare controllers on the paper reference (nominal and with -15 % "
         "thrust), a pitch step, a yaw step and a disturbance torque.",
     )
     p.add_argument("--controllers", default=",".join(CONTROLLERS),
@@ -37,7 +39,9 @@ def add_parser(sub) -> None:
     p.add_argument("--scenarios", help="comma-separated scenario names (default: all)")
     p.add_argument("--out", type=Path, help="output folder (default twinrotor-out/compare-TIME)")
     p.add_argument("--no-plots", action="store_true", help="skip the overlay figures")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an --out folder of twinrotor's files")
     p.set_defaults(handler=_compare)
 
 
@@ -49,6 +53,10 @@ def _designs(args: argparse.Namespace) -> dict[str, ControllerDesign]:
                               f"(known: {', '.join(CONTROLLERS)})")
         designs[name] = CONTROLLERS[name]()
     for path in args.config:
+        if "controller" not in read_toml(path):
+            raise ConfigError(f"{path}: no [controller] table; compare --config adds the "
+                              "controller of each file named (the built-in ones come from "
+                              "--controllers)")
         design = load_config(path).controller
         designs[f"{design.name} ({path.stem})"] = design
     if not designs:
@@ -57,8 +65,11 @@ def _designs(args: argparse.Namespace) -> dict[str, ControllerDesign]:
 
 
 def _compare(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
     from twinrotor.compare import compare, default_scenarios
     from twinrotor.output import atomic_folder
+    from twinrotor.simulation.run import simulate
 
     designs = _designs(args)
     scenarios = default_scenarios()
@@ -72,7 +83,15 @@ def _compare(args: argparse.Namespace) -> int:
         scenarios = [known[n] for n in wanted]
     records: dict = {}
     with atomic_folder(args.out, command="compare", overwrite=args.overwrite) as stage:
-        table = compare(designs, scenarios, records=records)
+        with notice_if_slow():
+            simulate(SimulationConfig(duration=0.01))  # compile or load the kernels
+        with tqdm(total=len(designs) * len(scenarios), desc="compare", unit="run",
+                  file=sys.stderr, disable=args.no_progress, dynamic_ncols=True) as bar:
+            def step(label: str, scenario: str) -> None:
+                bar.set_postfix_str(f"{label} / {scenario}", refresh=False)
+                bar.update()
+
+            table = compare(designs, scenarios, records=records, progress=step)
         markdown = _markdown(table, scenarios)
         table.to_csv(stage.tmp / "comparison.csv", index=False)
         (stage.tmp / "comparison.md").write_text(markdown)

@@ -45,7 +45,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path,
                    help="output folder (default twinrotor-out/montecarlo-TIME)")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 "
-                   "(needs twinrotor[dask]); default: this machine")
+                   "(needs the dask extra: pip install '.[dask]'); default: this machine")
     p.add_argument("--chunk-size", type=int, help="runs per chunk (default: about 40 chunks)")
     p.add_argument("--threads", type=int, help="numba threads on this machine")
     p.add_argument("--csv", action="store_true", help="also write runs.csv")

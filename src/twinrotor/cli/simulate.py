@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
+from twinrotor._progress import notice_if_slow
+from twinrotor.cli._common import positive_int
 from twinrotor.parameters import PRESETS
 
 __all__ = ["add_parser"]
@@ -22,8 +25,12 @@ def add_parser(sub) -> None:
     p.add_argument("--dt", type=float, help="controller period in s (default 0.001)")
     p.add_argument("--preset", choices=sorted(PRESETS), help="plant parameter preset")
     p.add_argument("--out", type=Path, help="output folder (default twinrotor-out/simulate-TIME)")
-    p.add_argument("--every", type=int, default=1, metavar="N",
-                   help="keep every N-th controller sample in the files (default 1: all)")
+    p.add_argument("--every", type=positive_int, default=1, metavar="N",
+                   help="keep every N-th controller sample (default 1: all, in "
+                        "trajectory.parquet)")
+    p.add_argument("--csv-every", type=positive_int, metavar="N",
+                   help="keep every N-th of those rows in trajectory.csv (default: one row "
+                        "per 10 ms; 1: every row)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--pdf", action="store_true", help="also write the figures as PDF")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -31,21 +38,53 @@ def add_parser(sub) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from twinrotor import limits
     from twinrotor.output import atomic_folder, write_result
     from twinrotor.simulation.run import resolve_config, simulate
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)
+    warning = limits.reference_beyond_stops(cfg)
+    if warning:
+        print(f"twinrotor: warning: {warning}", file=sys.stderr)
+    csv_every = args.csv_every or limits.csv_every_default(cfg.dt, args.every)
+    limits.check(cfg.n_steps, cfg.dt, args.every, csv_every,
+                 args.out or Path("twinrotor-out"), plots=not args.no_plots)
+    compile_time = _warm_up(cfg)
     with atomic_folder(args.out, command="simulate", overwrite=args.overwrite) as stage:
         result = simulate(cfg, record_every=args.every)
-        write_result(result, stage.tmp)
+        write_result(result, stage.tmp, csv_every=csv_every)
         if not args.no_plots:
             from twinrotor.plotting import save_paper_figures
 
             save_paper_figures(result, stage.tmp,
                                formats=("png", "pdf") if args.pdf else ("png",))
+    result.jit_time = max(result.jit_time, compile_time)
     print(_summary(result))
     print(f"files written to {stage.out}/")
     return 0
+
+
+PROBE_STEPS = 2000
+
+
+def _warm_up(cfg) -> float:
+    """Compile or load the kernels (saying so if it takes long), then time a short probe
+    and announce runs longer than a few seconds; returns the compiling time."""
+    import time
+
+    from twinrotor.simulation.run import simulate
+
+    probe = cfg.replace(duration=min(cfg.duration, PROBE_STEPS * cfg.dt))
+    start = time.perf_counter()
+    with notice_if_slow():
+        simulate(probe)
+    compiled = time.perf_counter() - start
+    timed = simulate(probe)
+    expected = timed.wall_time * cfg.n_steps / max(1, probe.n_steps)
+    if expected > 5.0:
+        print(f"twinrotor: simulating {cfg.n_steps} steps, about {expected:.0f} s "
+              f"(timed on a {probe.n_steps}-step probe) ...", file=sys.stderr, flush=True)
+    return compiled
 
 
 def _summary(result) -> str:

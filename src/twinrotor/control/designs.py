@@ -202,9 +202,16 @@ class CascadePlusController(CascadeController):
         return np.array(g, dtype=np.float64)
 
 
-CONTROLLERS: dict[str, type[ControllerDesign]] = {
+class _Registry(dict):
+    """A dict whose missing key names the known ones."""
+
+    def __missing__(self, name):
+        raise KeyError(f"unknown controller {name!r} (known: {', '.join(self)})")
+
+
+CONTROLLERS: dict[str, type[ControllerDesign]] = _Registry({
     CascadeController.name: CascadeController,
     PidController.name: PidController,
     LqrController.name: LqrController,
     CascadePlusController.name: CascadePlusController,
-}
+})

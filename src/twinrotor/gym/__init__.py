@@ -1,4 +1,4 @@
-"""Gymnasium environments of the TRMS (optional extra ``twinrotor[gym]``).
+"""Gymnasium environments of the TRMS (optional extra ``gym``: ``pip install '.[gym]'`` in a clone).
 
 ``TwinRotorEnv`` (single), ``TwinRotorVectorEnv`` (native batch), ``EnvConfig`` (every
 option, documented once) and ``TwinRotor-v0`` registered with Gymnasium on import when
@@ -31,7 +31,8 @@ def __getattr__(name: str) -> Any:
             module = importlib.import_module(_LAZY[name])
         except ImportError as exc:
             raise ImportError(
-                f"twinrotor.gym.{name} needs Gymnasium: pip install 'twinrotor[gym]' ({exc})"
+                f"twinrotor.gym.{name} needs Gymnasium: pip install '.[gym]' in a clone of "
+                f"twinrotor ({exc})"
             ) from exc
         return getattr(module, name)
     raise AttributeError(f"module 'twinrotor.gym' has no attribute {name!r}")

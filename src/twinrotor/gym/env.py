@@ -64,6 +64,8 @@ class TwinRotorEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._u = np.zeros(2)
         self._x = np.zeros(6)
         self._k = 0
+        self._done: str | None = None
+        self._warned = False
         self._episode: Episode | None = None
         self._renderer: Any = None
 
@@ -78,6 +80,8 @@ class TwinRotorEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._p = self._episode.params
         self._x = self._episode.x0.copy()
         self._k = 0
+        self._done: str | None = None
+        self._warned = False
         self._u[:] = 0.0
         observe(self._x, self._ref_kind, self._ref_vec, 0.0, self._low, self._high, self._ref,
                 self._obs)
@@ -91,6 +95,15 @@ class TwinRotorEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,) [u_m, u_t], got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite [u_m, u_t], got {a.tolist()}")
+        if self._done is not None and not self._warned:  # as Gymnasium's CartPole: warn once
+            gymnasium.logger.warn(
+                f"You are calling 'step()' even though this environment has already "
+                f"returned {self._done} = True. You should always call 'reset()' once "
+                f"you receive '{self._done} = True' -- any further steps are undefined "
+                "behavior.")
+            self._warned = True
         reward, status = env_step(
             self._x, a[0], a[1], self._p, self._ref_kind, self._ref_vec, self._k, self._cfg,
             self._low, self._high, self._work, self._ref, self._obs, self._u,
@@ -98,6 +111,8 @@ class TwinRotorEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._k += 1
         terminated = status != 0
         truncated = not terminated and self._k >= self.config.max_episode_steps
+        if self._done is None and (terminated or truncated):
+            self._done = "terminated" if terminated else "truncated"
         info = {
             "time": self._k * self.config.dt,
             "voltage": self._u.copy(),

@@ -154,6 +154,10 @@ class TwinRotorVectorEnv(VectorEnv):
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         restart = self._prev_done.copy()
+        bad = ~np.isfinite(a).all(axis=1) & ~restart  # autoresetting rows ignore theirs
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"actions must be finite: row {i} is {a[i].tolist()}")
         terminated = np.empty(self.num_envs, dtype=bool)
         truncated = np.empty(self.num_envs, dtype=bool)
         reward = np.empty(self.num_envs)

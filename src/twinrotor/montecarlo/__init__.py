@@ -239,6 +239,7 @@ def run_montecarlo(
     MonteCarloInterrupted
         Ctrl-C; the finished chunks are in ``out_dir/chunks``.
     """
+    _check_threads(threads)
     base, table = _study(config)
     cfg = resolve_config(base, duration=duration)
     settings = resolve_settings(
@@ -261,6 +262,29 @@ def run_montecarlo(
     finally:
         if owned:
             client.close()
+
+
+def _check_threads(threads: int | None) -> None:
+    import numba
+
+    most = numba.config.NUMBA_NUM_THREADS
+    if threads is None:
+        return
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= most:
+        raise ValueError(f"threads = {threads!r}: this machine runs 1 to {most} numba threads "
+                         f"(NUMBA_NUM_THREADS = {most})")
+
+
+def _warm_up(cfg: SimulationConfig, draws, every: int, threads: int | None) -> None:
+    """Compile or load the batch kernel before the progress bar starts (saying so)."""
+    if draws.params.shape[0] < 2:
+        return
+    from twinrotor._progress import notice_if_slow
+
+    short = cfg.replace(duration=cfg.dt)
+    with notice_if_slow():
+        engine.run_chunk(short, draws.params[:2], draws.initial_states[:2], draws.options[:2],
+                         every, threads)
 
 
 def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite, resume
@@ -355,6 +379,8 @@ def _execute(cfg, settings, client, threads, progress, out_dir, manifest, csv, p
                 parts.append(chunk_dir / f"part-{i:04d}.parquet")
     todo = [i for i in range(len(bounds)) if i not in frames]
     done = n - sum(bounds[i][1] - bounds[i][0] for i in todo)
+    if client is None and todo and progress is True:
+        _warm_up(cfg, draws, every, threads)
     bar = tqdm(total=n, initial=done, unit="run", desc="montecarlo", file=sys.stderr,
                disable=progress is not True, dynamic_ncols=True)
     start = time.perf_counter()

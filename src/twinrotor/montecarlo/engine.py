@@ -153,7 +153,7 @@ def connect(scheduler, timeout: float = 3.0):
         from dask.distributed import Client
     except ImportError:
         raise SchedulerError(
-            "the Dask backend needs dask.distributed: pip install 'twinrotor[dask]'"
+            "the Dask backend needs dask.distributed: pip install '.[dask]' in a clone of twinrotor"
         ) from None
     if isinstance(scheduler, Client):
         return scheduler, False

@@ -1,0 +1,123 @@
+"""What a ``twinrotor simulate`` run will need, estimated before it starts.
+
+The compiled run keeps its whole record in memory (one float64 row of the 17 signals per
+kept sample: 136 bytes), so memory and disk grow with duration / (dt * every). Bytes per
+row on disk, measured (400,001 rows: Parquet 166, CSV 327; 2e7 rows: Parquet 166, CSV
+328 at one CSV row in 10); we count 175 and 340. :func:`check` refuses a run that needs
+more memory than is available or more disk than is free, with one line naming the option
+that reduces it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from twinrotor.simulation.layout import N_SIGNALS
+
+__all__ = ["Needs", "available_memory", "check", "csv_every_default", "estimate"]
+
+ROW_BYTES = 8 * N_SIGNALS
+PARQUET_ROW_BYTES = 175
+CSV_ROW_BYTES = 340
+BASE_MEMORY = 400 * 2**20  # interpreter, numba, pyarrow, matplotlib
+FIGURES_BYTES = 2 * 2**20
+
+
+@dataclass(frozen=True)
+class Needs:
+    rows: int
+    csv_rows: int
+    memory: int
+    disk: int
+
+
+def csv_every_default(dt: float, every: int) -> int:
+    """Rows of the Parquet file per CSV row: one CSV row per 10 ms (at least every row)."""
+    return max(1, round(0.01 / (dt * every)))
+
+
+def estimate(n_steps: int, every: int, csv_every: int, *, plots: bool = True) -> Needs:
+    """Memory and disk (bytes) of a run of ``n_steps`` keeping every ``every``-th sample."""
+    rows = n_steps // every + 1
+    csv_rows = (rows - 1) // csv_every + 1
+    memory = BASE_MEMORY + rows * ROW_BYTES
+    disk = rows * PARQUET_ROW_BYTES + csv_rows * CSV_ROW_BYTES + plots * FIGURES_BYTES
+    return Needs(rows, csv_rows, memory, disk)
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo (bytes), else free physical pages; None if unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _free_disk(out: Path) -> int | None:
+    for folder in (Path(out), *Path(out).absolute().parents):
+        if folder.exists():
+            try:
+                return shutil.disk_usage(folder).free
+            except OSError:
+                return None
+    return None
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    raise AssertionError
+
+
+def check(n_steps: int, dt: float, every: int, csv_every: int, out: Path, *,
+          plots: bool = True, memory: int | None = None, disk: int | None = None) -> Needs:
+    """Raise ValueError (one line) if the run would not fit; ``memory``/``disk``: what is
+    available (default: measured)."""
+    needs = estimate(n_steps, every, csv_every, plots=plots)
+    memory = available_memory() if memory is None else memory
+    disk = _free_disk(out) if disk is None else disk
+    kept = "every sample" if every == 1 else f"1 sample in {every}"
+    what = f"{n_steps * dt:g} s at dt = {dt:g} s keeping {kept} ({needs.rows} rows)"
+    if memory is not None and needs.memory > memory:
+        room = max(1, memory // 2 - BASE_MEMORY)  # leave half of it to everything else
+        fit = math.ceil(every * (needs.memory - BASE_MEMORY) / room)
+        raise ValueError(f"{what} needs about {_size(needs.memory)} of memory, "
+                         f"{_size(memory)} available: keep fewer samples with --every N "
+                         f"(--every {fit} fits) or shorten --duration")
+    if disk is not None and needs.disk > disk:
+        ratio = needs.disk / max(1, disk - FIGURES_BYTES)
+        raise ValueError(f"{what} needs about {_size(needs.disk)} on disk, {_size(disk)} "
+                         f"free for {out}: keep fewer samples with --every N "
+                         f"(--every {math.ceil(every * ratio)} fits) or a sparser CSV "
+                         "with --csv-every N")
+    return needs
+
+
+def reference_beyond_stops(cfg, points: int = 2001) -> str | None:
+    """A warning if the reference q*(t) leaves the mechanical stops (checked on ``points``
+    times over the run), else None: the plant cannot follow it there."""
+    import numpy as np
+
+    t = np.linspace(0.0, cfg.duration, points)
+    q = cfg.reference.evaluate(t)
+    p = cfg.params
+    for i, (axis, low, high) in enumerate((("psi", p.psi_min, p.psi_max),
+                                           ("phi", p.phi_min, p.phi_max))):
+        outside = (q[:, i] < low) | (q[:, i] > high)
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
+            return (f"the reference {axis}* = {q[k, i]:.4g} rad at t = {t[k]:.4g} s is beyond "
+                    f"the stops ({low:g} .. {high:g} rad): the plant cannot follow it there")
+    return None
