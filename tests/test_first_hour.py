@@ -145,7 +145,7 @@ def test_gym_refuses_non_finite_actions_and_warns_after_the_end():
     env = TwinRotorEnv(episode_time=0.03, dt=0.01)  # truncated after 3 steps
     env.reset(seed=0)
     for bad in ([np.nan, 0.0], [0.0, np.inf]):
-        with pytest.raises(ValueError, match="finite.*(nan|inf)"):
+        with pytest.raises(ValueError, match=r"finite.*(nan|inf)"):
             env.step(bad)
     for _ in range(3):
         *_, terminated, truncated, _ = env.step([0.0, 0.0])
@@ -246,7 +246,7 @@ def test_help_texts():
     assert seconds and "simulated time" in seconds.group(1)
     text = _help(["benchmarks/sampling_difference.py"])
     assert text.startswith("usage:") and "ms |" not in text  # printed its help, did not run
-    assert "default: print only" in _help(["benchmarks/bench_speed.py"])
+    assert "default: print only" in " ".join(_help(["benchmarks/bench_speed.py"]).split())
 
 
 def test_bench_speed_writes_only_where_told():

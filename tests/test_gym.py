@@ -68,7 +68,7 @@ def test_package_imports_without_gymnasium():
         "try:\n    g.TwinRotorEnv\nexcept ImportError as e:\n    print(e)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "pip install 'twinrotor[gym]'" in out.stdout
+    assert "pip install '.[gym]' in a clone of twinrotor" in out.stdout
 
 
 def test_spaces_and_options_documented_shape():

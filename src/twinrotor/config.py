@@ -365,7 +365,7 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
 def _controller(table: dict[str, Any], plant: Parameters) -> ControllerDesign:
     kind = table.get("kind", "cascade")
     table["kind"] = kind
-    if kind not in CONTROLLERS:
+    if not isinstance(kind, str) or kind not in CONTROLLERS:
         raise ConfigError(
             f"[controller] kind = {kind!r} is unknown (known: {', '.join(CONTROLLERS)})"
         )
@@ -390,7 +390,7 @@ def _controller(table: dict[str, Any], plant: Parameters) -> ControllerDesign:
 def _reference(table: dict[str, Any]) -> Reference:
     kind = table.get("kind", "paper")
     table["kind"] = kind
-    if kind not in _REFERENCE_KEYS:
+    if not isinstance(kind, str) or kind not in _REFERENCE_KEYS:
         raise ConfigError(
             f"[reference] kind = {kind!r} is unknown (known: {', '.join(_REFERENCE_KEYS)})"
         )

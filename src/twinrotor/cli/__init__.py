@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 
 from twinrotor import __version__
 from twinrotor.cli import compare, montecarlo, simulate
-from twinrotor.cli._common import USER_ERRORS
+from twinrotor.cli._common import USER_ERRORS, Parser
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -27,7 +27,7 @@ COMMANDS: list[Callable[[argparse._SubParsersAction], object]] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="twinrotor", description="Twin Rotor MIMO System: simulation and studies."
     )
     parser.add_argument("--version", action="version", version=f"twinrotor {__version__}")

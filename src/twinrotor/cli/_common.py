@@ -13,7 +13,7 @@ from twinrotor.control.base import ControllerError
 from twinrotor.folders import reserve_default
 from twinrotor.parameters import ParameterError
 
-__all__ = ["USER_ERRORS", "default_out", "positive_int"]
+__all__ = ["USER_ERRORS", "Parser", "default_out", "positive_int"]
 
 USER_ERRORS: tuple[type[BaseException], ...] = (
     ConfigError, ParameterError, ControllerError, ValueError, FileExistsError, OSError,
@@ -35,3 +35,10 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
     return value
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit code 2), like every other error here."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

@@ -49,8 +49,8 @@ def _simulate(args: argparse.Namespace) -> int:
     csv_every = args.csv_every or limits.csv_every_default(cfg.dt, args.every)
     limits.check(cfg.n_steps, cfg.dt, args.every, csv_every,
                  args.out or Path("twinrotor-out"), plots=not args.no_plots)
-    compile_time = _warm_up(cfg)
     with atomic_folder(args.out, command="simulate", overwrite=args.overwrite) as stage:
+        compile_time = _warm_up(cfg)
         result = simulate(cfg, record_every=args.every)
         write_result(result, stage.tmp, csv_every=csv_every)
         if not args.no_plots:
