@@ -315,7 +315,7 @@ def test_export_reproduces_the_page_with_the_cli(page, tmp_path):
         page.locator(".download-csv").get_by_role("button").click()
     csv = tmp_path / "page.csv"
     info.value.save_as(csv)
-    args = [*command.split()[1:], "--no-plots", "--out", "out"]
+    args = [*command.split()[1:], "--no-plots", "--csv-every", "1", "--out", "out"]
     done = subprocess.run([sys.executable, "-m", "twinrotor.cli", *args], cwd=tmp_path,
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr

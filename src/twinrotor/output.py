@@ -5,75 +5,58 @@ well and opens directly in pandas, polars, R (arrow), Julia and MATLAB without a
 of our own. Both files are written by pyarrow (the CSV with the shortest decimal form
 that reads back to the same float64, so it is exact too).
 
-Folders are written atomically: everything goes into a hidden sibling folder that is
-renamed into place at the end, so an error never leaves a half-written output folder.
+Folders are written atomically and never replace a user's files: see
+:mod:`twinrotor.folders`.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
+from twinrotor.folders import atomic_folder, check_out_folder
 from twinrotor.simulation.layout import SIGNALS
 from twinrotor.simulation.run import Result
 
 __all__ = ["atomic_folder", "check_out_folder", "write_result"]
 
 
-def default_out(command: str) -> Path:
-    """The default output folder of a command: twinrotor-out/COMMAND-TIME."""
-    return Path("twinrotor-out") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
+BLOCK_ROWS = 1 << 16  # rows per Parquet row group and per CSV block
 
 
-def check_out_folder(out: Path, *, overwrite: bool = False) -> None:
-    """Refuse an existing, non-empty output folder unless ``overwrite`` (before any work)."""
-    out = Path(out)
-    if out.exists() and not overwrite and any(out.iterdir()):
-        raise FileExistsError(f"output folder {str(out)!r} exists and is not empty "
-                              "(use --overwrite to replace it)")
+def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("csv", "parquet"),
+                 csv_every: int = 1) -> list[Path]:
+    """Write trajectory, metrics and resolved config of ``result`` into ``folder``.
 
-
-@contextmanager
-def atomic_folder(out: Path, *, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a temporary folder that becomes ``out`` if the block finishes without error."""
-    out = Path(out)
-    check_out_folder(out, overwrite=overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(tmp, out)
-
-
-def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("csv", "parquet")
-                 ) -> list[Path]:
-    """Write trajectory, metrics and resolved config of ``result`` into ``folder``."""
-    import pyarrow as pa
-    import pyarrow.csv
+    The CSV keeps every ``csv_every``-th row of the record (the Parquet file all of them).
+    Both are written block by block, so writing needs little memory beyond the record.
+    """
     import pyarrow.parquet
 
+    if isinstance(csv_every, bool) or not isinstance(csv_every, int) or csv_every < 1:
+        raise ValueError(f"csv_every must be an integer >= 1, got {csv_every!r}")
     folder = Path(folder)
     written = []
-    table = pa.table({name: result.record[:, i] for i, name in enumerate(SIGNALS)})
+    record = result.record
     if "csv" in formats:
         written.append(folder / "trajectory.csv")
         with written[-1].open("wb") as fh:  # plain header, then the values as pyarrow writes them
             fh.write((",".join(SIGNALS) + "\n").encode())
-            pyarrow.csv.write_csv(table, fh, pyarrow.csv.WriteOptions(include_header=False))
+            step = BLOCK_ROWS * csv_every
+            for lo in range(0, record.shape[0], step):
+                _write_csv_block(record[lo:lo + step:csv_every], fh)
     if "parquet" in formats:
         written.append(folder / "trajectory.parquet")
-        pyarrow.parquet.write_table(table, written[-1])
+        writer = None
+        try:
+            for lo in range(0, max(1, record.shape[0]), BLOCK_ROWS):
+                table = _table(record[lo:lo + BLOCK_ROWS])
+                if writer is None:
+                    writer = pyarrow.parquet.ParquetWriter(written[-1], table.schema)
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
     written.append(folder / "metrics.json")
     cfg = result.config
     payload = {
@@ -89,3 +72,15 @@ def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("c
     written.append(folder / "config.toml")
     written[-1].write_text(cfg.to_toml())
     return written
+
+
+def _table(block):
+    import pyarrow as pa
+
+    return pa.table({name: block[:, i] for i, name in enumerate(SIGNALS)})
+
+
+def _write_csv_block(block, fh) -> None:
+    import pyarrow.csv
+
+    pyarrow.csv.write_csv(_table(block), fh, pyarrow.csv.WriteOptions(include_header=False))

@@ -1,8 +1,8 @@
 """``twinrotor app``: a browser page to tune the controllers and watch the rig.
 
 Panel (HoloViz) serves it (``serve``) and shows it in Jupyter (``view``); both need the
-optional extra ``app`` (``pip install 'twinrotor[app]'``). Panel is imported only when a
-page is made, so ``import twinrotor.app`` works without it.
+optional extra ``app`` (``pip install '.[app]'`` from a clone). Panel is imported only
+when a page is made, so ``import twinrotor.app`` works without it.
 """
 
 from __future__ import annotations

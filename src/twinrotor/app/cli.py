@@ -13,7 +13,7 @@ def add_parser(sub) -> None:
         "app",
         help="serve the browser app to tune the controllers and watch the rig",
         description="Serve the twinrotor browser app (Panel) at http://HOST:PORT/ and open "
-        "it in the browser. Needs the optional extra: pip install 'twinrotor[app]'.",
+        "it in the browser. Needs the optional extra: pip install '.[app]' from a clone.",
     )
     p.add_argument("--port", type=int, default=5006, help="TCP port (default 5006)")
     p.add_argument("--host", default="127.0.0.1",
@@ -30,8 +30,8 @@ def _app(args: argparse.Namespace) -> int:
     try:
         import panel  # noqa: F401
     except ImportError:
-        print("twinrotor: error: the app needs Panel: pip install '.[app]' "
-              "(or 'twinrotor[app]')", file=sys.stderr)  # fmt: skip
+        print("twinrotor: error: the app needs Panel: pip install '.[app]' (from a clone)",
+              file=sys.stderr)
         return 2
     if args.host not in LOOPBACK:
         print(f"twinrotor: warning: --host {args.host} serves the app beyond this machine: "

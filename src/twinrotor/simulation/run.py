@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -12,7 +13,8 @@ import numpy as np
 
 from twinrotor._checks import STATE_NAMES
 from twinrotor.config import SimulationConfig, from_dict, load_config
-from twinrotor.control.base import STATUS_MESSAGES, ControllerError
+from twinrotor.control.base import STATUS_MESSAGES, ControllerDesign, ControllerError
+from twinrotor.control.designs import CONTROLLERS
 from twinrotor.simulation import layout as L
 from twinrotor.simulation.kernel import run_kernel
 from twinrotor.simulation.online_metrics import accumulate, finish_metrics, new_accumulators
@@ -88,14 +90,15 @@ def simulate(
     duration: float | None = None,
     dt: float | None = None,
     preset: str | None = None,
-    controller: Callable[[float, np.ndarray], np.ndarray] | None = None,
+    controller: str | ControllerDesign | Callable[[float, np.ndarray], np.ndarray] | None = None,
     record_every: int = 1,
 ) -> Result:
     """Simulate one closed-loop run; by default the paper's Section 4 scenario over 400 s.
 
     ``config`` is a :class:`SimulationConfig`, a TOML file or a dict of tables; the
-    keywords override it. ``controller`` replaces the config's compiled controller by any
-    sampled Python controller (see ``twinrotor.control.base``), called inside the
+    keywords override it. ``controller`` replaces the config's controller: by a compiled
+    one, given by name (``"lqr"``: the paper's or default gains) or as a design object, or
+    by any sampled Python controller (see ``twinrotor.control.base``), called inside the
     compiled loop's own period (same sensors, delay and disturbances; about 100x
     slower). ``record_every`` keeps every n-th sample. Raises SimulationDiverged if the
     state blows up.
@@ -103,7 +106,14 @@ def simulate(
     cfg = resolve_config(config, duration=duration, dt=dt, preset=preset)
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
-    if controller is not None:
+    if isinstance(controller, str | ControllerDesign):
+        cfg = dataclasses.replace(cfg, controller=_design(controller, cfg))
+    elif controller is not None:
+        if not callable(controller):
+            raise TypeError(
+                f"controller must be a controller name ({', '.join(CONTROLLERS)}), a "
+                f"ControllerDesign or a callable (t, x) -> [u_m, u_t]; got {controller!r}"
+            )
         return _simulate_python(cfg, controller, record_every)
     n = cfg.n_steps
     record = np.empty((n // record_every + 1, L.N_SIGNALS))
@@ -121,6 +131,18 @@ def simulate(
     _raise_on_status(status, step, cfg.dt, x)
     metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
     return Result(cfg, record, metric_values, x, wall, jit)
+
+
+def _design(controller: str | ControllerDesign, cfg: SimulationConfig) -> ControllerDesign:
+    """A compiled design from its name (the paper's gains, the config's plant as its
+    model) or as given."""
+    if isinstance(controller, ControllerDesign):
+        return controller
+    if controller not in CONTROLLERS:
+        raise ValueError(
+            f"controller {controller!r} is unknown (known: {', '.join(CONTROLLERS)})"
+        )
+    return CONTROLLERS[controller](params=cfg.params)
 
 
 def _raise_on_status(status: int, step: int, dt: float, x: np.ndarray) -> None:
