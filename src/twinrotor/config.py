@@ -23,6 +23,11 @@ Schema (every table and key optional; defaults give the paper's Section 4 scenar
                                 # resolution_phi (encoder quantization, rad)
     [actuators]                 # delay (s, a whole number of controller periods)
     [disturbance]               # torque_psi, torque_phi (N m), torque_std (N m, per period)
+    [estimator]                 # the rates the controller sees (twinrotor.simulation.estimators)
+    kind = "exact"              # "exact" | "derivative" | "kalman"
+    cutoff = 7.0                # Hz, low-pass of the derivative
+    accel_std = 1.0             # rad/s^2, Kalman process noise on the acceleration
+    use_gamma = true            # Kalman input = commanded acceleration (default: cascade kinds)
 """
 
 from __future__ import annotations
@@ -72,6 +77,25 @@ class SimulationOptions:
     seed: int = 0
     settle_time: float = 10.0  # s
     band: float = 0.01  # rad
+    estimator: str = "exact"  # "exact" | "derivative" | "kalman"
+    estimator_cutoff: float = 7.0  # Hz, low-pass cutoff of the derivative estimator
+    estimator_accel_std: float = 1.0  # rad/s^2, Kalman acceleration noise
+    estimator_use_gamma: bool = False  # Kalman prediction driven by the controller's gamma
+
+    def __post_init__(self) -> None:
+        if self.estimator not in L.ESTIMATORS:
+            raise ConfigError(
+                f"[estimator] kind = {self.estimator!r} is unknown "
+                f"(known: {', '.join(L.ESTIMATORS)})"
+            )
+
+    @property
+    def measurement_std(self) -> tuple[float, float]:
+        """rad, std of the psi and phi readings: noise and the quantization's res / sqrt(12)."""
+        return (
+            math.hypot(self.noise_psi, self.resolution_psi / math.sqrt(12.0)),
+            math.hypot(self.noise_phi, self.resolution_phi / math.sqrt(12.0)),
+        )
 
     @property
     def random(self) -> bool:
@@ -93,6 +117,11 @@ class SimulationOptions:
         v[L.OPT_SEED] = self.seed if self.random else -1.0
         v[L.OPT_SETTLE_TIME] = self.settle_time
         v[L.OPT_BAND] = self.band
+        v[L.OPT_EST_KIND] = L.ESTIMATORS.index(self.estimator)
+        v[L.OPT_EST_CUTOFF] = self.estimator_cutoff
+        v[L.OPT_EST_ACCEL_STD] = self.estimator_accel_std
+        v[L.OPT_EST_MEAS_PSI], v[L.OPT_EST_MEAS_PHI] = self.measurement_std
+        v[L.OPT_EST_GAMMA] = float(self.estimator_use_gamma)
         return v
 
 
@@ -169,6 +198,10 @@ class SimulationConfig:
                 "torque_psi": o.torque_psi, "torque_phi": o.torque_phi,
                 "torque_std": o.torque_std,
             },
+            "estimator": {
+                "kind": o.estimator, "cutoff": o.estimator_cutoff,
+                "accel_std": o.estimator_accel_std, "use_gamma": o.estimator_use_gamma,
+            },
         }  # fmt: skip
 
     def to_toml(self) -> str:
@@ -214,6 +247,7 @@ _TABLES = {
     "sensors": {"noise_psi", "noise_phi", "noise_omega", "resolution_psi", "resolution_phi"},
     "actuators": {"delay"},
     "disturbance": {"torque_psi", "torque_phi", "torque_std"},
+    "estimator": {"kind", "cutoff", "accel_std", "use_gamma"},
     "montecarlo": None,  # a study's table (twinrotor.montecarlo); a single run ignores it
 }
 
@@ -347,6 +381,7 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
         seed=seed,
         settle_time=settle,
         band=band,
+        **_estimator(data.get("estimator", {}), controller),
     )
     return SimulationConfig(
         params=params, preset=preset,
@@ -354,6 +389,29 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
         reference=reference, reference_table=reference_table,
         initial_state=x0, duration=duration, dt=dt, substeps=substeps, options=options,
     )  # fmt: skip
+
+
+GAMMA_KINDS = ("cascade", "cascade-plus")  # controllers whose diagnostics hold gamma
+
+
+def _estimator(table: dict[str, Any], controller: ControllerDesign) -> dict[str, Any]:
+    """The [estimator] table as SimulationOptions fields."""
+    kind = table.get("kind", "exact")
+    if kind not in L.ESTIMATORS:
+        raise ConfigError(
+            f"[estimator] kind = {kind!r} is unknown (known: {', '.join(L.ESTIMATORS)})"
+        )
+    use_gamma = table.get("use_gamma", controller.name in GAMMA_KINDS)
+    if not isinstance(use_gamma, bool):
+        raise ConfigError(f"[estimator] use_gamma must be true or false, got {use_gamma!r}")
+    return {
+        "estimator": kind,
+        "estimator_cutoff": _number("estimator", "cutoff", table.get("cutoff", 7.0),
+                                    positive=True),
+        "estimator_accel_std": _number("estimator", "accel_std", table.get("accel_std", 1.0),
+                                       positive=True),
+        "estimator_use_gamma": use_gamma,
+    }
 
 
 def _controller(table: dict[str, Any], plant: Parameters) -> ControllerDesign:

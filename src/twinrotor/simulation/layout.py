@@ -67,7 +67,15 @@ OPT_DELAY_STEPS = 5
 OPT_TAU_PSI, OPT_TAU_PHI, OPT_TAU_STD = 6, 7, 8
 OPT_SEED = 9  # < 0: no random draws at all
 OPT_SETTLE_TIME, OPT_BAND = 10, 11
-N_OPTIONS = 12
+# rate estimator (``simulation.estimators``): kind (EST_*), derivative cutoff (Hz), Kalman
+# acceleration noise (rad/s^2), measurement std of psi and phi (rad), 1.0 to feed the
+# controller's commanded accelerations gamma to the Kalman prediction
+OPT_EST_KIND, OPT_EST_CUTOFF, OPT_EST_ACCEL_STD = 12, 13, 14
+OPT_EST_MEAS_PSI, OPT_EST_MEAS_PHI, OPT_EST_GAMMA = 15, 16, 17
+N_OPTIONS = 18
+
+ESTIMATORS = ("exact", "derivative", "kalman")  # OPT_EST_KIND = position in this tuple
+EST_EXACT, EST_DERIVATIVE, EST_KALMAN = (ESTIMATORS.index(e) for e in ESTIMATORS)
 
 STATUS_OK = 0
 STATUS_DIVERGED = 2

@@ -20,6 +20,7 @@ from twinrotor.simulation.step import (
     SCRATCH_DIAG,
     SCRATCH_MEASURED,
     actuate_and_advance,
+    estimate_rates,
     new_scratch,
     seed_noise,
     sense,
@@ -150,8 +151,8 @@ def kernel_inputs(cfg: SimulationConfig) -> tuple[np.ndarray, tuple, tuple, np.n
 
 
 def _simulate_python(cfg: SimulationConfig, controller: Callable, record_every: int) -> Result:
-    """The compiled loop's period (``step.sense``, then ``controller``, then
-    ``step.actuate_and_advance``) with a Python controller in the middle.
+    """The compiled loop's period (``step.sense``, ``step.estimate_rates``, then
+    ``controller``, then ``step.actuate_and_advance``), a Python controller in the middle.
 
     Noise, quantization, delay and disturbances are those of the compiled loop, drawn
     from the same generator in the same order, so ``design.sampled(...)`` here gives the
@@ -175,6 +176,7 @@ def _simulate_python(cfg: SimulationConfig, controller: Callable, record_every: 
     for k in range(n + 1):
         t = k * dt
         sense(k, x, reference, dt, opts, noisy, scratch)
+        estimate_rates(k, dt, opts, scratch)
         u = np.asarray(controller(t, measured.copy()), dtype=np.float64)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
             raise ValueError(f"controller returned {u!r} at t = {t:.6g} s; expected 2 finite volts")

@@ -11,12 +11,15 @@ Timing of period k, from t_k = k dt to t_{k+1}:
 1. ``sense``: the reference sample at t_k (Eqs. 65-68 or another kind) and what the
    sensors report of the true state x(t_k): Gaussian noise on psi, phi and both rotor
    speeds, then encoder quantization of psi and phi (round to the nearest count);
+1b. ``estimate_rates`` (``simulation.estimators``): unless ``[estimator] kind = "exact"``,
+   the measured rates are replaced by an estimate from the measured angles;
 2. the controller maps (t_k, measured state, reference) to a raw command;
-3. ``actuate_and_advance`` (or ``held_command`` then ``record_and_advance``): the command enters a delay line of ``delay_steps`` periods
-   (0 V before the first one comes out), is saturated at +-u_max, the record row of
-   sample k is written (true state, reference, diagnostics, applied voltage), a random
-   disturbance torque is drawn if asked for, and the plant makes ``substeps`` classic
-   RK4 steps of dt/substeps with the voltage held (zero-order hold).
+3. ``actuate_and_advance`` (or ``held_command`` then ``record_and_advance``): the command
+   enters a delay line of ``delay_steps`` periods (0 V before the first one comes out), is
+   saturated at +-u_max, the record row of sample k is written (true state, reference,
+   diagnostics, applied voltage), a random disturbance torque is drawn if asked for, and
+   the plant makes ``substeps`` classic RK4 steps of dt/substeps with the voltage held
+   (zero-order hold).
 
 Random draws (noise, then the torque) come from numba's generator, seeded once per run,
 in this fixed order, so a run is reproducible from its seed whichever loop drives it.
@@ -36,6 +39,7 @@ from twinrotor.control.dispatch import DIAG_SIZE, controller_step
 from twinrotor.model import layout as P
 from twinrotor.model.plant import rk4_step, saturate
 from twinrotor.references import MAX_SINES, reference_on_grid
+from twinrotor.simulation import estimators
 from twinrotor.simulation.layout import (
     COL_GAMMA_PHI,
     COL_GAMMA_PSI,
@@ -62,7 +66,7 @@ from twinrotor.simulation.layout import (
 
 # positions in the scratch tuple of ``new_scratch``
 SCRATCH_MEASURED, SCRATCH_DIAG, SCRATCH_QUEUE, SCRATCH_WORK = 0, 1, 2, 3
-SCRATCH_REF, SCRATCH_PHASORS, SCRATCH_ROW = 4, 5, 6
+SCRATCH_REF, SCRATCH_PHASORS, SCRATCH_ROW, SCRATCH_EST = 4, 5, 6, 7
 
 
 @njit(cache=True, error_model="numpy")
@@ -82,7 +86,7 @@ def seed_noise(seed: int) -> None:
 @njit(cache=True, error_model="numpy")
 def new_scratch(delay_steps: int):
     """Buffers of one run: (measured state, diagnostics, delay line, RK4 work, reference
-    sample, reference phasors, a record row for unrecorded samples)."""
+    sample, reference phasors, a record row for unrecorded samples, estimator memory)."""
     return (
         np.empty(6),
         np.full(DIAG_SIZE, np.nan),
@@ -91,6 +95,7 @@ def new_scratch(delay_steps: int):
         np.empty(6),
         np.empty((2 * MAX_SINES, 4)),
         np.empty(N_SIGNALS),
+        np.zeros(estimators.EST_SIZE),
     )
 
 
@@ -109,6 +114,13 @@ def sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
         xm[5] += opts[OPT_NOISE_OMEGA] * np.random.standard_normal()
     xm[0] = quantize(xm[0], opts[OPT_QUANT_PSI])
     xm[1] = quantize(xm[1], opts[OPT_QUANT_PHI])
+
+
+@njit(cache=True, error_model="numpy")
+def estimate_rates(k: int, dt: float, opts, scratch) -> None:
+    """Step 1b: the rate estimate into the measured state (no-op for "exact")."""
+    estimators.estimate_rates(k, scratch[SCRATCH_MEASURED], dt, opts, scratch[SCRATCH_DIAG],
+                              scratch[SCRATCH_EST])
 
 
 @njit(cache=True, error_model="numpy")
@@ -176,13 +188,15 @@ def actuate_and_advance(k: int, raw_m: float, raw_t: float, x, p, dt: float, sub
 
 @njit(cache=True, error_model="numpy")
 def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bool, scratch):
-    """Steps 1-2 and the delay line: the voltage (u_m, u_t, status) applied over period k.
+    """Steps 1-2 (with the rate estimate) and the delay line: the voltage (u_m, u_t,
+    status) applied over period k.
 
     ``controller`` = (kind, gains, nominal parameter vector, internal state),
     ``reference`` = (kind, vector).
     """
     kind, gains, p_ctrl, cstate = controller
     sense(k, x, reference, dt, opts, noisy, scratch)
+    estimate_rates(k, dt, opts, scratch)
     raw_m, raw_t, status = controller_step(
         kind, k * dt, scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF], gains, p_ctrl, cstate,
         dt, scratch[SCRATCH_DIAG],
