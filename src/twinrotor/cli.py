@@ -91,8 +91,10 @@ def _summary(result) -> str:
 
 def _commands() -> list[Callable]:
     from twinrotor import cli_compare, cli_montecarlo
+    from twinrotor.rig import cli as rig_cli
 
-    return [_add_simulate, cli_compare.add_parser, cli_montecarlo.add_parser]
+    return [_add_simulate, cli_compare.add_parser, cli_montecarlo.add_parser,
+            rig_cli.add_twin_parser, rig_cli.add_run_parser]
 
 
 def build_parser() -> argparse.ArgumentParser:

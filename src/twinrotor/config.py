@@ -248,6 +248,7 @@ _TABLES = {
     "actuators": {"delay"},
     "disturbance": {"torque_psi", "torque_phi", "torque_std"},
     "estimator": {"kind", "cutoff", "accel_std", "use_gamma"},
+    "rig": None,  # twinrotor run / twin (twinrotor.rig.settings); a simulation ignores it
     "montecarlo": None,  # a study's table (twinrotor.montecarlo); a single run ignores it
 }
 
@@ -318,7 +319,7 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
             raise ConfigError(f"[{table}] must be a table, got {value!r}")
         if _TABLES[table] is not None:
             _check_keys(table, value, _TABLES[table])
-    data = {k: v for k, v in data.items() if k != "montecarlo"}
+    data = {k: v for k, v in data.items() if k not in ("montecarlo", "rig")}
 
     model = data.get("model", {})
     preset = model.get("preset", "paper")

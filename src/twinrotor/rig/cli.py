@@ -1,0 +1,101 @@
+"""``twinrotor twin`` and ``twinrotor run``."""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import signal
+import sys
+from pathlib import Path
+
+LOOPBACK = "127.0.0.1"
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host == "localhost"
+
+
+def _interrupt(signum, frame):  # SIGTERM ends a twin or a run like Ctrl-C does
+    raise KeyboardInterrupt
+
+
+def add_twin_parser(sub) -> None:
+    p = sub.add_parser("twin", help="a virtual rig speaking the UDP protocol",
+                       description="Serve the compiled plant (sensors, delay, disturbances of "
+                       "the config) over UDP; 0 V after [rig] watchdog_periods without a "
+                       "command. Prints a JSON summary when stopped (Ctrl-C / SIGTERM).")
+    p.add_argument("--port", type=int, required=True, help="UDP port (0: any free one)")
+    p.add_argument("--host", help=f"address to bind (default {LOOPBACK}; anything else is "
+                   "reachable from the network and prints a warning)")
+    p.add_argument("--config", type=Path, help="TOML configuration (plant, sensors, dt)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance one period per command instead of in wall-clock time")
+    p.add_argument("--record", type=Path, help="write what the twin applied (CSV) at exit")
+    p.set_defaults(handler=_twin)
+
+
+def _twin(args: argparse.Namespace) -> int:
+    from twinrotor.rig.settings import load_rig_settings
+    from twinrotor.rig.twin import serve
+    from twinrotor.simulation.run import resolve_config
+
+    cfg = resolve_config(args.config)
+    safety = load_rig_settings(args.config, cfg.params)
+    host = args.host or LOOPBACK
+    if not _is_loopback(host):
+        print(f"twinrotor twin: warning: binding {host}: the twin is reachable from the "
+              "network and applies any well-formed command it receives", file=sys.stderr)
+    if not 0 <= args.port < 65536:
+        raise ValueError(f"--port {args.port} is not a UDP port")
+    signal.signal(signal.SIGTERM, _interrupt)
+    return serve(cfg, host, args.port, lockstep=args.lockstep,
+                 watchdog_periods=safety.watchdog_periods, record=args.record)
+
+
+def add_run_parser(sub) -> None:
+    p = sub.add_parser("run", help="run a controller against a rig in real time",
+                       description="Fixed-rate control loop against a rig (udp://HOST:PORT "
+                       "or 'sim' for the in-process plant); writes trajectory.csv (with "
+                       "timing columns), timing.json and config.toml.")
+    p.add_argument("--rig", required=True, help="udp://HOST:PORT or sim")
+    p.add_argument("--config", type=Path, help="TOML configuration ([estimator], [rig], ...)")
+    p.add_argument("--duration", type=float, required=True, help="run time in s")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--lockstep", action="store_true",
+                   help="one period per rig answer instead of in wall-clock time")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow a rig that is not on the loopback interface")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from twinrotor.output import check_out_folder
+    from twinrotor.rig import SimRig, UdpRig
+    from twinrotor.rig.runner import measured_only, run
+    from twinrotor.rig.settings import load_rig_settings
+    from twinrotor.rig.udp import parse_rig_url
+    from twinrotor.simulation.run import resolve_config
+
+    cfg = measured_only(resolve_config(args.config, duration=args.duration))
+    safety = load_rig_settings(args.config, cfg.params)
+    check_out_folder(args.out, overwrite=args.overwrite)
+    if args.rig == "sim":
+        rig = SimRig(cfg)
+    else:
+        host, port = parse_rig_url(args.rig)
+        if not _is_loopback(host) and not args.allow_remote:
+            raise ValueError(f"--rig {args.rig!r} is not on the loopback interface; "
+                             "pass --allow-remote to control a rig over the network")
+        rig = UdpRig(host, port, lockstep=args.lockstep, timeout=safety.timeout)
+    signal.signal(signal.SIGTERM, _interrupt)
+    report = run(rig, cfg, safety, args.out,
+                 on_start=lambda: print("twinrotor run: started", flush=True))
+    print(f"twinrotor run: {report['periods']} periods at {1 / cfg.dt:g} Hz "
+          f"(estimator {cfg.options.estimator!r}), jitter p99 "
+          f"{1e3 * report['jitter_p99_s']:.3f} ms, overruns {report['overruns']}, "
+          f"packets {report['packets']}; files in {args.out}/")
+    return 0

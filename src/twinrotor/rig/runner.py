@@ -1,0 +1,200 @@
+"""``twinrotor run``: the controller in a fixed-rate loop against a rig.
+
+Each period k: wait for the absolute deadline t_0 + k dt on the monotonic clock (sleep,
+then busy-wait the last ``BUSY_WAIT`` s), read the newest measurement, run the loop's
+compiled ``estimate_rates`` + ``controller_step`` (``kernels.control_from_measurement``),
+apply the safety layer (soft angle limits, voltage clamp, optional du/dt limit) and write
+the command. In lock-step mode the rig paces the loop instead (no waiting), which makes a
+run equal to ``twinrotor.simulate`` of the same config.
+
+Every way out (end of run, Ctrl-C, lost rig, soft limit, any error) sends 0 V, writes
+the log and the timing report, and then reports why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from twinrotor.config import ConfigError, SimulationConfig
+from twinrotor.control.base import STATUS_MESSAGES
+from twinrotor.model.plant import saturate
+from twinrotor.rig.base import Rig
+from twinrotor.rig.kernels import control_from_measurement
+from twinrotor.rig.settings import RigSettings
+from twinrotor.simulation import layout as L
+from twinrotor.simulation.run import kernel_inputs
+from twinrotor.simulation.step import SCRATCH_DIAG, SCRATCH_MEASURED, SCRATCH_REF, new_scratch
+
+BUSY_WAIT = 1e-3  # s, the last part of each period is busy-waited
+DEFAULT_ESTIMATOR = "kalman"  # run uses measured signals only
+TIMING = ("wall", "latency", "missed", "meas_seq", "meas_t")
+COLUMNS = (*L.SIGNALS, *TIMING)
+
+
+class RunStopped(RuntimeError):
+    """The run ended early; the message says why (the log is written)."""
+
+
+def measured_only(cfg: SimulationConfig) -> SimulationConfig:
+    """``cfg`` with a rate estimator that needs no true rates (exact -> kalman)."""
+    if cfg.options.estimator != "exact":
+        return cfg
+    return dataclasses.replace(
+        cfg, options=dataclasses.replace(cfg.options, estimator=DEFAULT_ESTIMATOR))
+
+
+@dataclasses.dataclass
+class RunLog:
+    rows: np.ndarray
+    n: int = 0
+    reason: str = "completed"
+    jitter: list[float] = dataclasses.field(default_factory=list)
+
+    def add(self, row: np.ndarray) -> None:
+        self.rows[self.n] = row
+        self.n += 1
+
+
+def _wait_until(deadline: float) -> float:
+    rest = deadline - time.monotonic()
+    if rest > BUSY_WAIT:
+        time.sleep(rest - BUSY_WAIT)
+    now = time.monotonic()
+    while now < deadline:
+        now = time.monotonic()
+    return now
+
+
+def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
+             on_start: Callable[[], None] | None = None) -> None:
+    """The loop of ``cfg.n_steps`` periods; raises RunStopped with the reason on a stop.
+
+    ``log`` receives one row per period (``COLUMNS``) as the run goes, so it holds the
+    run up to the stop whatever happens.
+    """
+    if cfg.options.estimator == "exact":
+        raise ConfigError("[estimator] kind = 'exact' needs the true rates, which a rig does "
+                          "not measure; use 'derivative' or 'kalman'")
+    _, controller, reference, opts = kernel_inputs(cfg)
+    kind, gains, p_ctrl, cstate = controller
+    control_from_measurement(0, 0.0, 0.0, 0.0, 0.0, (kind, gains, p_ctrl, cstate.copy()),
+                             reference, cfg.dt, opts, new_scratch(0))  # compile or load now
+    scratch = new_scratch(0)
+    xm, ref, diag = scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF], scratch[SCRATCH_DIAG]
+    dt, n = cfg.dt, cfg.n_steps
+    row = np.full(len(COLUMNS), np.nan)
+    m = rig.query() if hasattr(rig, "query") and not rig.lockstep else rig.read()
+    if m is None:
+        raise RunStopped("no first measurement from the rig")
+    last_u = (0.0, 0.0)
+    stale = 0
+    if on_start is not None:
+        on_start()
+    start = time.monotonic()
+    for k in range(n + 1):
+        deadline = start + k * dt
+        woke = time.monotonic() if rig.lockstep else _wait_until(deadline)
+        if k > 0:
+            new = rig.read()
+            if new is None:
+                stale += 1
+                if stale >= safety.lost_periods:
+                    raise RunStopped(f"rig lost: no measurement for {stale} periods "
+                                     f"(last seq {m.seq})")
+            else:
+                m, stale = new, 0
+        for axis, value, lo, hi in (("psi", m.psi, safety.psi_min, safety.psi_max),
+                                    ("phi", m.phi, safety.phi_min, safety.phi_max)):
+            if not lo <= value <= hi:
+                rig.stop()
+                raise RunStopped(f"soft limit: {axis} = {value:.4f} rad outside "
+                                 f"[{lo:g}, {hi:g}] rad at t = {k * dt:.3f} s")
+        raw_m, raw_t, status = control_from_measurement(
+            k, m.psi, m.phi, m.omega_m, m.omega_t, controller, reference, dt, opts, scratch)
+        if status != L.STATUS_OK:
+            raise RunStopped(f"controller: {STATUS_MESSAGES.get(status, status)}")
+        u = [saturate(raw_m, safety.u_max), saturate(raw_t, safety.u_max)]
+        if safety.max_slew > 0 and k > 0:
+            step = safety.max_slew * dt
+            u = [min(max(v, prev - step), prev + step) for v, prev in zip(u, last_u, strict=True)]
+        if k < n:
+            rig.write(u[0], u[1])
+        last_u = (u[0], u[1])
+        done = time.monotonic()
+        row[L.COL_T] = k * dt
+        row[L.COL_STATE:L.COL_STATE + 6] = xm
+        row[L.COL_REF:L.COL_REF + 4] = ref[:4]
+        row[L.COL_OMEGA_M_REF], row[L.COL_OMEGA_T_REF] = diag[0], diag[1]
+        row[L.COL_U_M], row[L.COL_U_T] = u
+        row[L.COL_GAMMA_PSI], row[L.COL_GAMMA_PHI] = diag[2], diag[3]
+        base = L.N_SIGNALS
+        row[base:] = (woke - start, done - woke, float(done > deadline + dt), m.seq, m.t)
+        log.add(row)
+        if not rig.lockstep and k > 0:
+            log.jitter.append(woke - deadline)
+
+
+def timing_report(log: RunLog, rig: Rig, dt: float) -> dict:
+    rows = log.rows[:log.n]
+    missed = rows[:, L.N_SIGNALS + TIMING.index("missed")] > 0
+    longest = run = 0
+    for flag in missed:
+        run = run + 1 if flag else 0
+        longest = max(longest, run)
+    jitter = np.abs(np.array(log.jitter)) if log.jitter else np.zeros(1)
+    seqs = rows[:, L.N_SIGNALS + TIMING.index("meas_seq")]
+    distinct = len(np.unique(seqs)) if len(seqs) else 0
+    expected = int(seqs[-1] - seqs[0] + 1) if len(seqs) else 0
+    return {
+        "reason": log.reason, "periods": int(log.n), "dt_s": dt,
+        "jitter_p50_s": float(np.percentile(jitter, 50)),
+        "jitter_p99_s": float(np.percentile(jitter, 99)),
+        "jitter_max_s": float(jitter.max()),
+        "overruns": int(missed.sum()),
+        "overrun_fraction": float(missed.mean()) if log.n else 0.0,
+        "max_consecutive_overruns": int(longest),
+        "latency_p99_s": float(np.percentile(rows[:, L.N_SIGNALS + 1], 99)) if log.n else 0.0,
+        "measurements_lost": max(expected - distinct, 0),
+        "packets": rig.stats(),
+    }  # fmt: skip
+
+
+def write_log(log: RunLog, report: dict, cfg: SimulationConfig, out: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.csv
+
+    out.mkdir(parents=True, exist_ok=True)
+    rows = log.rows[:log.n]
+    table = pa.table({name: rows[:, i] for i, name in enumerate(COLUMNS)})
+    with (out / "trajectory.csv").open("wb") as fh:
+        fh.write((",".join(COLUMNS) + "\n").encode())
+        pyarrow.csv.write_csv(table, fh, pyarrow.csv.WriteOptions(include_header=False))
+    (out / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
+    (out / "config.toml").write_text(cfg.to_toml())
+
+
+def run(rig: Rig, cfg: SimulationConfig, safety: RigSettings, out: Path,
+        on_start: Callable[[], None] | None = None) -> dict:
+    """The whole run: loop, 0 V on every way out, log and timing report written.
+
+    Returns the timing report; re-raises what stopped the run after writing.
+    """
+    log = RunLog(np.full((cfg.n_steps + 1, len(COLUMNS)), np.nan))
+    try:
+        with rig:
+            run_loop(rig, cfg, safety, log, on_start)
+    except KeyboardInterrupt:
+        log.reason = "interrupted (Ctrl-C)"
+        raise
+    except Exception as exc:
+        log.reason = str(exc)
+        raise
+    finally:
+        write_log(log, timing_report(log, rig, cfg.dt), cfg, out)
+    return timing_report(log, rig, cfg.dt)

@@ -1,0 +1,172 @@
+"""``twinrotor twin``: a virtual rig that speaks the UDP protocol.
+
+It advances the compiled plant (``kernels.VirtualPlant``: the simulator's own
+``sense``, ``delay_and_saturate`` and ``record_and_advance``) one period per command
+(lock-step) or one period per ``dt`` of wall-clock time (real-time), and has a rig's
+own protection: 0 V when no command has arrived for ``watchdog_periods`` periods.
+"""
+
+from __future__ import annotations
+
+import json
+import select
+import socket
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from twinrotor.config import SimulationConfig
+from twinrotor.rig.kernels import VirtualPlant
+from twinrotor.rig.protocol import (
+    COMMAND,
+    QUERY_SEQ,
+    drop_counts,
+    pack_measurement,
+    unpack_command,
+)
+
+MAX_DRAIN = 64  # packets handled per wake-up before the clock is checked again
+RECORD_COLUMNS = ("t", "psi", "phi", "dpsi", "dphi", "omega_m", "omega_t", "u_m", "u_t",
+                  "cmd_seq", "watchdog", "late")
+
+
+def bind_socket(host: str, port: int) -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((host, port))
+    return sock
+
+
+class Twin:
+    """The virtual rig's state: plant, counters, the record of what it applied."""
+
+    def __init__(self, cfg: SimulationConfig, sock: socket.socket, *, lockstep: bool,
+                 watchdog_periods: int) -> None:
+        self.cfg = cfg
+        self.sock = sock
+        self.lockstep = lockstep
+        self.watchdog_periods = watchdog_periods
+        self.plant = VirtualPlant(cfg)
+        self.drops: Counter = Counter()
+        self.received = 0
+        self.sent = 0
+        self.peer = None
+        self.command = (0.0, 0.0)
+        self.cmd_seq = -1
+        self.cmd_period = 0  # period in which the latest command arrived
+        self.watchdog_trips = 0
+        self.max_late = 0.0
+        self.rows: list[tuple[float, ...]] = []
+
+    def _apply(self, u_m: float, u_t: float, watchdog: bool, late: float) -> None:
+        k, x = self.plant.k, self.plant.x
+        row_x = tuple(float(v) for v in x)
+        self.plant.advance(u_m, u_t)
+        a_m, a_t = self.plant.applied
+        self.rows.append((k * self.cfg.dt, *row_x, a_m, a_t, float(self.cmd_seq),
+                          float(watchdog), late))
+
+    def _send(self) -> None:
+        if self.peer is not None:
+            self.sock.sendto(pack_measurement(self.plant.measurement()), self.peer)
+            self.sent += 1
+
+    def handle(self, data: bytes, addr) -> None:
+        """One received datagram (never evaluated: ``struct`` numbers or a drop)."""
+        self.received += 1
+        cmd = unpack_command(data, self.drops)
+        if cmd is None:
+            return
+        self.peer = addr
+        if cmd.seq == QUERY_SEQ:
+            self._send()
+            return
+        if self.lockstep:
+            if cmd.seq != self.plant.k:
+                self.drops["stale"] += 1
+                return
+            self.cmd_seq = cmd.seq
+            self._apply(cmd.u_m, cmd.u_t, False, 0.0)
+            self._send()
+            return
+        if cmd.seq <= self.cmd_seq:
+            self.drops["stale"] += 1
+            return
+        self.cmd_seq = cmd.seq
+        self.command = (cmd.u_m, cmd.u_t)
+        self.cmd_period = self.plant.k
+
+    def drain(self) -> None:
+        for _ in range(MAX_DRAIN):
+            try:
+                data, addr = self.sock.recvfrom(COMMAND.size + 1)
+            except BlockingIOError:
+                return
+            self.handle(data, addr)
+
+    def serve_lockstep(self) -> None:
+        self.sock.setblocking(True)
+        while True:
+            data, addr = self.sock.recvfrom(COMMAND.size + 1)
+            self.handle(data, addr)
+
+    def serve_realtime(self) -> None:
+        """Wait for the first packet, then one period per dt on absolute deadlines."""
+        self.sock.setblocking(True)
+        while self.peer is None:
+            data, addr = self.sock.recvfrom(COMMAND.size + 1)
+            self.handle(data, addr)
+        self.sock.setblocking(False)
+        dt = self.cfg.dt
+        start = time.monotonic()
+        while True:
+            deadline = start + (self.plant.k + 1) * dt
+            while True:
+                wait = deadline - time.monotonic()
+                if wait <= 0:
+                    break
+                ready, _, _ = select.select([self.sock], [], [], wait)
+                if ready:
+                    self.drain()
+            late = time.monotonic() - deadline
+            self.max_late = max(self.max_late, late)
+            tripped = self.plant.k - self.cmd_period >= self.watchdog_periods
+            if tripped:
+                self.watchdog_trips += 1
+            u = (0.0, 0.0) if tripped else self.command
+            self._apply(*u, tripped, late)
+            self._send()
+
+    def summary(self) -> dict:
+        return {
+            "periods": self.plant.k, "received": self.received, "sent": self.sent,
+            "dropped": drop_counts(self.drops), "watchdog_periods_at_0V": self.watchdog_trips,
+            "max_late_s": self.max_late,
+        }  # fmt: skip
+
+    def write_record(self, path: Path) -> None:
+        data = np.array(self.rows, dtype=float).reshape(-1, len(RECORD_COLUMNS))
+        np.savetxt(path, data, delimiter=",", header=",".join(RECORD_COLUMNS), comments="",
+                   fmt="%.17g")
+
+
+def serve(cfg: SimulationConfig, host: str, port: int, *, lockstep: bool,
+          watchdog_periods: int, record: Path | None) -> int:
+    """Run the twin until interrupted (SIGINT/SIGTERM); print a JSON summary at exit."""
+    sock = bind_socket(host, port)
+    twin = Twin(cfg, sock, lockstep=lockstep, watchdog_periods=watchdog_periods)
+    mode = "lock-step" if lockstep else f"real-time at {1 / cfg.dt:g} Hz"
+    print(f"twin listening on udp://{host}:{sock.getsockname()[1]} ({mode})", flush=True)
+    try:
+        twin.serve_lockstep() if lockstep else twin.serve_realtime()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sock.close()
+        if record is not None:
+            twin.write_record(record)
+        print(json.dumps(twin.summary()), flush=True)
+        sys.stdout.flush()
+    return 0

@@ -1,0 +1,333 @@
+"""The rig bridge: protocol, virtual rig, runner, lock-step equality, faults, safety.
+
+Real sockets on 127.0.0.1 and real processes; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import twinrotor as tr
+from twinrotor.config import from_dict, load_config
+from twinrotor.rig import Measurement, SimRig, UdpRig
+from twinrotor.rig.protocol import (
+    COMMAND,
+    MEASUREMENT,
+    pack_command,
+    pack_measurement,
+    unpack_command,
+    unpack_measurement,
+)
+from twinrotor.rig.runner import RunStopped, run
+from twinrotor.rig.settings import rig_settings
+
+RES = 2 * math.pi / 4096
+CONFIG = f"""
+[simulation]
+duration = 60.0
+dt = 0.01
+substeps = 10
+seed = 11
+[sensors]
+resolution_psi = {RES!r}
+resolution_phi = {RES!r}
+noise_omega = 0.5
+[disturbance]
+torque_std = 0.0005
+[estimator]
+kind = "kalman"
+[rig]
+watchdog_periods = 5
+"""
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "twinrotor.cli", *args]
+
+
+def _read_line(proc: subprocess.Popen, timeout: float) -> str:
+    ready, _, _ = select.select([proc.stdout], [], [], timeout)
+    if not ready:
+        proc.kill()
+        pytest.fail(f"no output from {proc.args} within {timeout} s")
+    return proc.stdout.readline()
+
+
+class Twin:
+    """A ``twinrotor twin`` process on a free loopback port."""
+
+    def __init__(self, config: Path, *extra: str) -> None:
+        self.proc = subprocess.Popen(_cli("twin", "--port", "0", "--config", str(config), *extra),
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = _read_line(self.proc, 180)
+        assert "listening on udp://127.0.0.1:" in line, line
+        self.port = int(line.split("udp://127.0.0.1:")[1].split()[0])
+        self.url = f"udp://127.0.0.1:{self.port}"
+
+    def stop(self) -> dict:
+        """SIGTERM, then the JSON summary it prints."""
+        self.proc.send_signal(signal.SIGTERM)
+        out, err = self.proc.communicate(timeout=30)
+        assert self.proc.returncode == 0, err
+        return json.loads(out.strip().splitlines()[-1])
+
+
+@pytest.fixture()
+def config(tmp_path) -> Path:
+    path = tmp_path / "rig.toml"
+    path.write_text(CONFIG)
+    return path
+
+
+# -- protocol ----------------------------------------------------------------------------
+
+def test_packets_have_the_documented_sizes_and_byte_order():
+    assert MEASUREMENT.size == 48 and COMMAND.size == 24
+    data = pack_command(3, 1.5, -2.0)
+    assert data[:8] == np.float64(3.0).astype("<f8").tobytes()
+    assert data[8:16] == np.float64(1.5).astype("<f8").tobytes()
+    assert data[16:] == np.float64(-2.0).astype("<f8").tobytes()
+    m = Measurement(7, 0.07, 0.1, -0.2, 50.0, -30.0)
+    raw = np.frombuffer(pack_measurement(m), dtype="<f8")
+    np.testing.assert_array_equal(raw, [7, 0.07, 0.1, -0.2, 50.0, -30.0])
+
+
+def test_malformed_packets_are_counted_not_returned():
+    drops = Counter()
+    assert unpack_command(b"\x00" * 10, drops) is None
+    assert unpack_command(b"\x00" * 32, drops) is None
+    assert unpack_command(pack_command(0, float("nan"), 0.0), drops) is None
+    assert unpack_command(COMMAND.pack(0.5, 0.0, 0.0), drops) is None  # seq not an integer
+    assert unpack_measurement(pack_measurement(Measurement(-3, 0, 0, 0, 0, 0)), drops) is None
+    assert drops == Counter(size=2, non_finite=2, stale=1)
+
+
+# -- lock-step equality ------------------------------------------------------------------
+
+def test_simrig_lockstep_run_equals_simulate(tmp_path, config):
+    cfg = load_config(config)
+    safety = rig_settings({}, cfg.params)
+    report = run(SimRig(cfg), cfg, safety, tmp_path / "out")
+    sim = tr.simulate(cfg)
+    log = np.genfromtxt(tmp_path / "out" / "trajectory.csv", delimiter=",", names=True)
+    assert report["periods"] == cfg.n_steps + 1
+    np.testing.assert_allclose(log["u_m"], sim["u_m"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(log["u_t"], sim["u_t"], rtol=0, atol=1e-12)
+
+
+def test_udp_lockstep_run_against_the_twin_equals_simulate(tmp_path, config):
+    twin = Twin(config, "--lockstep", "--record", str(tmp_path / "twin.csv"))
+    out = tmp_path / "out"
+    done = subprocess.run(_cli("run", "--rig", twin.url, "--config", str(config),
+                               "--duration", "60", "--out", str(out), "--lockstep"),
+                          capture_output=True, text=True, timeout=300)
+    summary = twin.stop()
+    assert done.returncode == 0, done.stderr
+    sim = tr.simulate(config)
+    n = sim.config.n_steps
+    applied = np.genfromtxt(tmp_path / "twin.csv", delimiter=",", names=True)
+    assert summary["periods"] == n + 1  # 60 s of periods, then the stop's 0 V period
+    for name in ("psi", "phi"):  # the twin's true state against the simulator's
+        assert np.max(np.abs(applied[name][: n + 1] - sim[name])) <= 1e-9
+    log = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
+    np.testing.assert_allclose(log["u_m"][:n], sim["u_m"][:n], rtol=0, atol=1e-12)
+    assert applied["u_m"][n] == 0.0 and applied["u_t"][n] == 0.0  # stopped at 0 V
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["reason"] == "completed" and timing["packets"]["stale"] == 0
+
+
+# -- faults ------------------------------------------------------------------------------
+
+def test_bad_and_replayed_commands_are_counted_and_ignored_by_the_twin(config):
+    twin = Twin(config, "--lockstep")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(10)
+    addr = ("127.0.0.1", twin.port)
+
+    def ask(data: bytes) -> Measurement:
+        sock.sendto(data, addr)
+        return unpack_measurement(sock.recv(100), Counter())
+
+    assert ask(pack_command(-1, 0, 0)).seq == 0
+    for bad in (b"\x01" * 10, b"\x01" * 40, pack_command(0, float("nan"), 1.0),
+                pack_command(0, 1.0, float("inf"))):
+        sock.sendto(bad, addr)
+    assert ask(pack_command(0, 1.0, 1.0)).seq == 1
+    sock.sendto(pack_command(0, 2.5, 2.5), addr)  # replayed
+    sock.sendto(pack_command(7, 2.5, 2.5), addr)  # out of sequence
+    assert ask(pack_command(-1, 0, 0)).seq == 1  # none of them advanced the plant
+    sock.close()
+    summary = twin.stop()
+    assert summary["dropped"] == {"size": 2, "non_finite": 2, "stale": 2}
+    assert summary["periods"] == 1
+
+
+def test_bad_and_replayed_measurements_are_counted_and_ignored_by_the_runner():
+    fake = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    fake.bind(("127.0.0.1", 0))
+    rig = UdpRig("127.0.0.1", fake.getsockname()[1], lockstep=False)
+    rig.write(0.0, 0.0)
+    _, peer = fake.recvfrom(100)
+    for data in (b"\x00" * 47, b"\x00" * 49,
+                 pack_measurement(Measurement(5, 0.05, float("nan"), 0, 0, 0)),
+                 pack_measurement(Measurement(5, 0.05, 0.1, 0.2, 3.0, 4.0)),
+                 pack_measurement(Measurement(4, 0.04, 9.0, 9.0, 9.0, 9.0)),  # replayed/old
+                 pack_measurement(Measurement(5, 0.05, 9.0, 9.0, 9.0, 9.0))):  # replayed
+        fake.sendto(data, peer)
+    time.sleep(0.2)
+    m = rig.read()
+    assert m == Measurement(5, 0.05, 0.1, 0.2, 3.0, 4.0)
+    stats = rig.stats()
+    assert (stats["size"], stats["non_finite"], stats["stale"]) == (2, 1, 2)
+    assert rig.read() is None
+    rig.close()
+    fake.close()
+
+
+def test_twin_killed_mid_run_stops_the_runner_within_3_periods(tmp_path, config):
+    twin = Twin(config)
+    out = tmp_path / "out"
+    runner = subprocess.Popen(_cli("run", "--rig", twin.url, "--config", str(config),
+                                   "--duration", "60", "--out", str(out)),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert "started" in _read_line(runner, 180)
+    time.sleep(1.0)
+    twin.proc.kill()
+    twin.proc.wait(10)
+    _, err = runner.communicate(timeout=30)
+    assert runner.returncode != 0
+    assert len(err.strip().splitlines()) == 1 and "rig lost" in err, err
+    log = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
+    seq = log["meas_seq"]
+    last_new = int(np.flatnonzero(seq == seq[-1])[0])
+    assert len(seq) - 1 - last_new <= 3  # periods logged on the last measurement
+    assert "rig lost" in json.loads((out / "timing.json").read_text())["reason"]
+
+
+def test_runner_killed_the_twin_applies_0V_within_its_watchdog(tmp_path, config):
+    record = tmp_path / "twin.csv"
+    twin = Twin(config, "--record", str(record))
+    runner = subprocess.Popen(_cli("run", "--rig", twin.url, "--config", str(config),
+                                   "--duration", "60", "--out", str(tmp_path / "out")),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert "started" in _read_line(runner, 180)
+    time.sleep(1.0)
+    runner.kill()
+    runner.wait(10)
+    time.sleep(0.5)
+    summary = twin.stop()
+    rows = np.genfromtxt(record, delimiter=",", names=True)
+    last_cmd = int(np.flatnonzero(rows["cmd_seq"] == rows["cmd_seq"][-1])[0])
+    watchdog = 5
+    after = slice(last_cmd + watchdog, None)
+    assert len(rows["u_m"][after]) > 10
+    assert np.all(rows["u_m"][after] == 0.0) and np.all(rows["u_t"][after] == 0.0)
+    assert np.all(rows["watchdog"][after] == 1.0)
+    assert np.all(rows["watchdog"][last_cmd:last_cmd + watchdog] == 0.0)
+    assert np.any(rows["u_m"][:last_cmd] != 0.0)
+    assert summary["watchdog_periods_at_0V"] >= len(rows["u_m"][after])
+
+
+def test_a_flood_of_100000_packets_does_not_stall_the_twin(config):
+    twin = Twin(config)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    addr = ("127.0.0.1", twin.port)
+    sock.sendto(pack_command(-1, 0, 0), addr)  # starts the twin's clock
+    junk = (b"\x00" * 5, b"\x00" * 100, pack_command(0, float("nan"), 0.0))
+    for i in range(100_000):
+        sock.sendto(junk[i % 3], addr)
+    time.sleep(0.3)
+    sock.close()
+    summary = twin.stop()
+    dt = 0.01
+    assert summary["max_late_s"] < 5 * dt, summary
+    assert summary["dropped"]["size"] > 0 and summary["dropped"]["non_finite"] > 0
+    assert summary["periods"] > 0
+
+
+# -- safety ------------------------------------------------------------------------------
+
+def test_soft_limit_hit_gives_0V_and_a_stop_naming_the_axis(tmp_path, config):
+    cfg = load_config(config)
+    safety = rig_settings({"psi_max": 0.05}, cfg.params)
+    rig = SimRig(cfg)
+    with pytest.raises(RunStopped, match=r"soft limit: psi = 0\.05\d* rad outside \[.*0\.05\]"):
+        run(rig, cfg, safety, tmp_path / "out")
+    assert rig.last_command == (0.0, 0.0)
+    log = np.genfromtxt(tmp_path / "out" / "trajectory.csv", delimiter=",", names=True)
+    assert 0 < len(log) < cfg.n_steps and np.all(log["psi"] <= 0.05)
+
+
+def test_voltage_clamp_and_slew_limit(tmp_path, config):
+    cfg = load_config(config).replace(duration=5.0)
+    safety = rig_settings({"u_max": 1.0, "max_slew": 5.0}, cfg.params)
+    run(SimRig(cfg), cfg, safety, tmp_path / "out")
+    log = np.genfromtxt(tmp_path / "out" / "trajectory.csv", delimiter=",", names=True)
+    for u in ("u_m", "u_t"):
+        assert np.max(np.abs(log[u])) <= 1.0
+        assert np.max(np.abs(np.diff(log[u]))) <= 5.0 * cfg.dt + 1e-12
+        assert np.max(np.abs(log[u])) == 1.0  # the clamp was reached
+
+
+def test_exact_rates_cannot_run_on_a_rig(tmp_path):
+    from twinrotor.config import ConfigError
+    from twinrotor.rig.runner import run_loop
+
+    cfg = from_dict({"simulation": {"duration": 1.0}})
+    with pytest.raises(ConfigError, match="needs the true rates"):
+        run_loop(SimRig(cfg), cfg, rig_settings({}, cfg.params), None)
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"psi_max": 2.0}, r"\[rig\] psi_min = .*psi_max = 2\.0 rad must satisfy"),
+    ({"u_max": 9.0}, r"\[rig\] u_max = 9\.0 V must be in"),
+    ({"speed": 1}, r"unknown key 'speed' in \[rig\]"),
+])
+def test_bad_rig_settings_are_one_line_errors(table, message):
+    from twinrotor.config import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        rig_settings(table, tr.Parameters())
+
+
+# -- security ----------------------------------------------------------------------------
+
+def test_a_remote_rig_needs_an_explicit_flag(tmp_path):
+    done = subprocess.run(_cli("run", "--rig", "udp://192.0.2.1:5000", "--duration", "1",
+                               "--out", str(tmp_path / "o")), capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 2
+    assert "--allow-remote" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_rig_url_is_a_one_line_error(tmp_path):
+    done = subprocess.run(_cli("run", "--rig", "tcp://x", "--duration", "1",
+                               "--out", str(tmp_path / "o")), capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 2 and "is not udp://HOST:PORT" in done.stderr
+
+
+def test_twin_warns_when_bound_beyond_loopback():
+    from twinrotor.rig.cli import _is_loopback
+
+    assert _is_loopback("127.0.0.1") and _is_loopback("::1") and _is_loopback("localhost")
+    assert not _is_loopback("0.0.0.0") and not _is_loopback("192.168.1.5")
+
+
+def test_nothing_received_is_evaluated_or_unpickled():
+    source = "".join(p.read_text() for p in (Path(tr.__file__).parent / "rig").glob("*.py"))
+    for word in ("import pickle", "pickle.load", "eval(", "exec(", "marshal", "json.loads"):
+        assert word not in source, word
