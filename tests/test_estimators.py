@@ -11,6 +11,7 @@ from scipy.linalg import solve_discrete_are
 import twinrotor as tr
 from twinrotor.config import ConfigError, from_dict
 from twinrotor.simulation.estimators import EST_SIZE, estimate_rates, kalman_gains
+from twinrotor.simulation.layout import METRICS
 from twinrotor.simulation.step import quantize
 
 COUNTS = 4096
@@ -126,3 +127,17 @@ def test_python_controller_path_gets_the_same_estimate():
     np.testing.assert_allclose(python.record, compiled.record, rtol=1e-11, atol=1e-12)
     assert not np.array_equal(compiled.record, tr.simulate(
         {"simulation": {"duration": 2.0}}).record)  # the estimate did change the run
+
+
+def test_compare_runs_get_the_estimator():
+    from twinrotor.compare import Scenario, run
+    from twinrotor.config import SimulationOptions
+
+    cfg = from_dict({"simulation": {"duration": 5.0}, "estimator": {"kind": "kalman"},
+                     "sensors": {"resolution_psi": RES, "resolution_phi": RES}})
+    scenario = Scenario("paper-5s", tr.PaperReference(), 5.0, x0=(0.0,) * 6,
+                        settle_time=cfg.options.settle_time)
+    sensors = SimulationOptions(resolution_psi=RES, resolution_phi=RES, estimator="kalman")
+    status, metrics, _ = run(cfg.controller, scenario, sensors=sensors)
+    assert status == 0
+    np.testing.assert_array_equal(metrics, [tr.simulate(cfg).metrics[m] for m in METRICS])

@@ -210,9 +210,9 @@ def test_twin_killed_mid_run_stops_the_runner_within_3_periods(tmp_path, config)
     assert runner.returncode != 0
     assert len(err.strip().splitlines()) == 1 and "rig lost" in err, err
     log = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
-    seq = log["meas_seq"]
+    seq, wall = log["meas_seq"], log["wall"]
     last_new = int(np.flatnonzero(seq == seq[-1])[0])
-    assert len(seq) - 1 - last_new <= 3  # periods logged on the last measurement
+    assert wall[-1] - wall[last_new] < 3 * 0.01  # stopped within 3 periods of silence
     assert "rig lost" in json.loads((out / "timing.json").read_text())["reason"]
 
 

@@ -34,6 +34,10 @@ def add_parser(sub) -> None:
     p.add_argument("--config", type=Path, action="append", default=[],
                    help="TOML file whose [controller] table adds a tuned controller "
                         "(repeatable), e.g. configs/pid.toml")
+    p.add_argument("--estimator", choices=("exact", "derivative", "kalman"), default="exact",
+                   help="rates the controllers see (default exact; see [estimator])")
+    p.add_argument("--encoder-counts", type=int, metavar="N",
+                   help="quantize psi and phi as N-count encoders (default: exact angles)")
     p.add_argument("--scenarios", help="comma-separated scenario names (default: all)")
     p.add_argument("--out", type=Path, help="output folder (default twinrotor-out/compare-TIME)")
     p.add_argument("--no-plots", action="store_true", help="skip the overlay figures")
@@ -74,7 +78,7 @@ def _compare(args: argparse.Namespace) -> int:
     out = args.out or default_out("compare")
     check_out_folder(out, overwrite=args.overwrite)
     records: dict = {}
-    table = compare(designs, scenarios, records=records)
+    table = compare(designs, scenarios, records=records, sensors=_sensors(args))
     markdown = _markdown(table, scenarios)
     with atomic_folder(out, overwrite=True) as tmp:
         table.to_csv(tmp / "comparison.csv", index=False)
@@ -84,6 +88,19 @@ def _compare(args: argparse.Namespace) -> int:
     print(markdown)
     print(f"files written to {out}/")
     return 0
+
+
+def _sensors(args: argparse.Namespace):
+    import math
+
+    from twinrotor.config import SimulationOptions
+
+    res = 0.0
+    if args.encoder_counts is not None:
+        if args.encoder_counts < 1:
+            raise ConfigError(f"--encoder-counts must be >= 1, got {args.encoder_counts}")
+        res = 2 * math.pi / args.encoder_counts
+    return SimulationOptions(resolution_psi=res, resolution_phi=res, estimator=args.estimator)
 
 
 def _markdown(table, scenarios) -> str:

@@ -20,12 +20,12 @@ exceeded u_max, the longer of the two inputs'; ``status``: 0, or 1 for a run tha
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
 
-from twinrotor.config import SimulationConfig, SimulationOptions
+from twinrotor.config import GAMMA_KINDS, SimulationConfig, SimulationOptions
 from twinrotor.control.base import ControllerDesign, ControllerError
 from twinrotor.parameters import Parameters
 from twinrotor.references import (
@@ -107,8 +107,13 @@ def run(
     dt: float = 1e-3,
     substeps: int = 1,
     record_every: int = 10,
+    sensors: SimulationOptions | None = None,
 ) -> tuple[int, np.ndarray, np.ndarray]:
     """Simulate one (controller, scenario) pair through :func:`twinrotor.simulate`.
+
+    ``sensors`` gives the sensor model and rate estimator of the run (default: exact
+    sensors and rates); the scenario sets the torque, settle time and band, and the
+    Kalman estimator's gamma input follows the design (cascade kinds only).
 
     Returns (status, metrics vector, record array); a run that diverges or whose
     controller fails has status 1, NaN metrics and an empty record.
@@ -122,9 +127,11 @@ def run(
     config = SimulationConfig(
         params=plant, controller=design, reference=scenario.reference, initial_state=x0,
         duration=scenario.duration, dt=dt, substeps=substeps,
-        options=SimulationOptions(
+        options=replace(
+            sensors or SimulationOptions(),
             torque_psi=scenario.tau[0], torque_phi=scenario.tau[1],
             settle_time=scenario.settle_time, band=scenario.band,
+            estimator_use_gamma=design.name in GAMMA_KINDS,
         ),
     )  # fmt: skip
     try:
@@ -150,12 +157,14 @@ def compare(
     dt: float = 1e-3,
     substeps: int = 1,
     records: dict[tuple[str, str], np.ndarray] | None = None,
+    sensors: SimulationOptions | None = None,
 ) -> pd.DataFrame:
     """One row per (controller, scenario) with the metrics listed in the module docstring.
 
     ``controllers`` is a mapping label -> design or a sequence of designs (labelled by
     their ``name``); ``scenarios`` defaults to :func:`default_scenarios`. If ``records``
     is a dict, it receives the (decimated) record of each run under (label, scenario).
+    ``sensors``: the sensor model and rate estimator of every run (see :func:`run`).
     """
     if not isinstance(controllers, Mapping):
         controllers = {c.name: c for c in controllers}
@@ -163,7 +172,7 @@ def compare(
     rows = []
     for scen in scenarios:
         for label, design in controllers.items():
-            status, m, rec = run(design, scen, dt=dt, substeps=substeps)
+            status, m, rec = run(design, scen, dt=dt, substeps=substeps, sensors=sensors)
             if records is not None:
                 records[(label, scen.name)] = rec
             tail = rec[rec[:, 0] >= 0.9 * scen.duration]

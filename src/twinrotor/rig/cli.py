@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import os
 import signal
 import sys
 from pathlib import Path
@@ -22,6 +23,16 @@ def _interrupt(signum, frame):  # SIGTERM ends a twin or a run like Ctrl-C does
     raise KeyboardInterrupt
 
 
+def _priority(value: int | None, who: str) -> None:
+    """SCHED_FIFO at ``value`` if asked for (Linux, needs the privilege); else a warning."""
+    if value is None:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(value))
+    except (AttributeError, OSError) as exc:
+        print(f"twinrotor {who}: warning: no real-time priority ({exc})", file=sys.stderr)
+
+
 def add_twin_parser(sub) -> None:
     p = sub.add_parser("twin", help="a virtual rig speaking the UDP protocol",
                        description="Serve the compiled plant (sensors, delay, disturbances of "
@@ -34,6 +45,8 @@ def add_twin_parser(sub) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="advance one period per command instead of in wall-clock time")
     p.add_argument("--record", type=Path, help="write what the twin applied (CSV) at exit")
+    p.add_argument("--rt-priority", type=int, metavar="P",
+                   help="run under SCHED_FIFO priority P (1-99; Linux, privileged)")
     p.set_defaults(handler=_twin)
 
 
@@ -51,6 +64,7 @@ def _twin(args: argparse.Namespace) -> int:
     if not 0 <= args.port < 65536:
         raise ValueError(f"--port {args.port} is not a UDP port")
     signal.signal(signal.SIGTERM, _interrupt)
+    _priority(args.rt_priority, "twin")
     return serve(cfg, host, args.port, lockstep=args.lockstep,
                  watchdog_periods=safety.watchdog_periods, record=args.record)
 
@@ -69,6 +83,8 @@ def add_run_parser(sub) -> None:
     p.add_argument("--allow-remote", action="store_true",
                    help="allow a rig that is not on the loopback interface")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--rt-priority", type=int, metavar="P",
+                   help="run under SCHED_FIFO priority P (1-99; Linux, privileged)")
     p.set_defaults(handler=_run)
 
 
@@ -92,6 +108,7 @@ def _run(args: argparse.Namespace) -> int:
                              "pass --allow-remote to control a rig over the network")
         rig = UdpRig(host, port, lockstep=args.lockstep, timeout=safety.timeout)
     signal.signal(signal.SIGTERM, _interrupt)
+    _priority(args.rt_priority, "run")
     report = run(rig, cfg, safety, args.out,
                  on_start=lambda: print("twinrotor run: started", flush=True))
     print(f"twinrotor run: {report['periods']} periods at {1 / cfg.dt:g} Hz "

@@ -23,7 +23,6 @@ import numpy as np
 
 from twinrotor.config import ConfigError, SimulationConfig
 from twinrotor.control.base import STATUS_MESSAGES
-from twinrotor.model.plant import saturate
 from twinrotor.rig.base import Rig
 from twinrotor.rig.kernels import control_from_measurement
 from twinrotor.rig.settings import RigSettings
@@ -71,6 +70,11 @@ def _wait_until(deadline: float) -> float:
     return now
 
 
+def _clamp(u: float, u_max: float) -> float:
+    """The voltage clamp (plain Python: no compiled call inside the paced loop)."""
+    return u_max if u > u_max else -u_max if u < -u_max else u
+
+
 def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
              on_start: Callable[[], None] | None = None) -> None:
     """The loop of ``cfg.n_steps`` periods; raises RunStopped with the reason on a stop.
@@ -93,22 +97,19 @@ def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
     if m is None:
         raise RunStopped("no first measurement from the rig")
     last_u = (0.0, 0.0)
-    stale = 0
     if on_start is not None:
         on_start()
-    start = time.monotonic()
+    start = heard = time.monotonic()
     for k in range(n + 1):
         deadline = start + k * dt
         woke = time.monotonic() if rig.lockstep else _wait_until(deadline)
         if k > 0:
             new = rig.read()
-            if new is None:
-                stale += 1
-                if stale >= safety.lost_periods:
-                    raise RunStopped(f"rig lost: no measurement for {stale} periods "
-                                     f"(last seq {m.seq})")
-            else:
-                m, stale = new, 0
+            if new is not None:
+                m, heard = new, woke
+            elif woke - heard >= safety.lost_periods * dt:  # wall time: catch-up periods
+                raise RunStopped(f"rig lost: no measurement for {safety.lost_periods} periods "
+                                 f"(last seq {m.seq})")
         for axis, value, lo, hi in (("psi", m.psi, safety.psi_min, safety.psi_max),
                                     ("phi", m.phi, safety.phi_min, safety.phi_max)):
             if not lo <= value <= hi:
@@ -119,7 +120,7 @@ def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
             k, m.psi, m.phi, m.omega_m, m.omega_t, controller, reference, dt, opts, scratch)
         if status != L.STATUS_OK:
             raise RunStopped(f"controller: {STATUS_MESSAGES.get(status, status)}")
-        u = [saturate(raw_m, safety.u_max), saturate(raw_t, safety.u_max)]
+        u = [_clamp(raw_m, safety.u_max), _clamp(raw_t, safety.u_max)]
         if safety.max_slew > 0 and k > 0:
             step = safety.max_slew * dt
             u = [min(max(v, prev - step), prev + step) for v, prev in zip(u, last_u, strict=True)]
