@@ -30,7 +30,7 @@ from twinrotor.simulation import layout as L
 from twinrotor.simulation.run import kernel_inputs
 from twinrotor.simulation.step import SCRATCH_DIAG, SCRATCH_MEASURED, SCRATCH_REF, new_scratch
 
-BUSY_WAIT = 1e-3  # s, the last part of each period is busy-waited
+BUSY_WAIT = 1e-3  # s, the last part of each period is busy-waited (at most a quarter)
 DEFAULT_ESTIMATOR = "kalman"  # run uses measured signals only
 TIMING = ("wall", "latency", "missed", "meas_seq", "meas_t")
 COLUMNS = (*L.SIGNALS, *TIMING)
@@ -60,10 +60,10 @@ class RunLog:
         self.n += 1
 
 
-def _wait_until(deadline: float) -> float:
+def _wait_until(deadline: float, busy: float) -> float:
     rest = deadline - time.monotonic()
-    if rest > BUSY_WAIT:
-        time.sleep(rest - BUSY_WAIT)
+    if rest > busy:
+        time.sleep(rest - busy)
     now = time.monotonic()
     while now < deadline:
         now = time.monotonic()
@@ -99,10 +99,11 @@ def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
     last_u = (0.0, 0.0)
     if on_start is not None:
         on_start()
+    busy = min(BUSY_WAIT, dt / 4)
     start = heard = time.monotonic()
     for k in range(n + 1):
         deadline = start + k * dt
-        woke = time.monotonic() if rig.lockstep else _wait_until(deadline)
+        woke = time.monotonic() if rig.lockstep else _wait_until(deadline, busy)
         if k > 0:
             new = rig.read()
             if new is not None:
