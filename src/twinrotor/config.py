@@ -32,9 +32,11 @@ from twinrotor.config_tables import (
     TABLES,
     ActuatorsTable,
     DisturbanceTable,
+    EstimatorTable,
     InitialTable,
     ModelTable,
     PaperTable,
+    RigTable,
     SensorsTable,
     SimulationTable,
     keys_of,
@@ -52,8 +54,10 @@ __all__ = [
     "from_dict",
     "load_config",
     "read_toml",
+    "validate_table",
 ]
 
+GAMMA_KINDS = ("cascade", "cascade-plus")  # controllers whose diagnostics hold gamma
 #: tables a file may hold besides the declared ones
 OTHER_TABLES = ("controller", "reference", "montecarlo")
 
@@ -80,6 +84,25 @@ class SimulationOptions:
     seed: int = 0
     settle_time: float = 10.0  # s
     band: float = 0.01  # rad
+    estimator: str = "exact"  # "exact" | "derivative" | "kalman"
+    estimator_cutoff: float = 7.0  # Hz, low-pass cutoff of the derivative estimator
+    estimator_accel_std: float = 1.0  # rad/s^2, Kalman acceleration noise
+    estimator_use_gamma: bool = False  # Kalman prediction driven by the controller's gamma
+
+    def __post_init__(self) -> None:
+        if self.estimator not in L.ESTIMATORS:
+            raise ConfigError(
+                f"[estimator] kind = {self.estimator!r} is unknown "
+                f"(known: {', '.join(L.ESTIMATORS)})"
+            )
+
+    @property
+    def measurement_std(self) -> tuple[float, float]:
+        """rad, std of the psi and phi readings: noise and the quantization's res / sqrt(12)."""
+        return (
+            math.hypot(self.noise_psi, self.resolution_psi / math.sqrt(12.0)),
+            math.hypot(self.noise_phi, self.resolution_phi / math.sqrt(12.0)),
+        )
 
     @property
     def random(self) -> bool:
@@ -101,6 +124,11 @@ class SimulationOptions:
         v[L.OPT_SEED] = self.seed if self.random else -1.0
         v[L.OPT_SETTLE_TIME] = self.settle_time
         v[L.OPT_BAND] = self.band
+        v[L.OPT_EST_KIND] = L.ESTIMATORS.index(self.estimator)
+        v[L.OPT_EST_CUTOFF] = self.estimator_cutoff
+        v[L.OPT_EST_ACCEL_STD] = self.estimator_accel_std
+        v[L.OPT_EST_MEAS_PSI], v[L.OPT_EST_MEAS_PHI] = self.measurement_std
+        v[L.OPT_EST_GAMMA] = float(self.estimator_use_gamma)
         return v
 
 
@@ -122,6 +150,7 @@ class SimulationConfig:
     dt: float = 1e-3
     substeps: int = 1
     options: SimulationOptions = field(default_factory=SimulationOptions)
+    rig: RigTable = field(default_factory=RigTable)  # read by twinrotor run / twin only
 
     @property
     def n_steps(self) -> int:
@@ -130,10 +159,15 @@ class SimulationConfig:
     def tables(self) -> dict[str, Any]:
         """The declared tables (``config_tables.TABLES``) that describe this config."""
         preset, overrides = _as_preset_and_overrides(self.params, self.preset)
+        o = self.options
         out: dict[str, Any] = {
             "model": ModelTable(preset=preset, parameters=overrides),
             "initial": InitialTable(*self.initial_state),
-            "actuators": ActuatorsTable(delay=self.options.delay_steps * self.dt),
+            "actuators": ActuatorsTable(delay=o.delay_steps * self.dt),
+            "estimator": EstimatorTable(kind=o.estimator, cutoff=o.estimator_cutoff,
+                                        accel_std=o.estimator_accel_std,
+                                        use_gamma=o.estimator_use_gamma),
+            "rig": self.rig,
         }
         for name in ("simulation", "sensors", "disturbance"):
             table = TABLES[name]
@@ -152,8 +186,8 @@ class SimulationConfig:
             mine = {k: changes.pop(k) for k in [f.name for f in keys_of(type(table))]
                     if k in changes}
             if mine:
-                data = _plain(dataclasses.asdict(table)) | mine
-                tables[name] = _validated(name, type(table), data)
+                data = _plain(_without_none(dataclasses.asdict(table))) | mine
+                tables[name] = validate_table(name, type(table), data)
         if changes:
             raise ConfigError(f"cannot replace {', '.join(changes)}: not a configuration key")
         controller = self.controller
@@ -168,7 +202,8 @@ class SimulationConfig:
         Built from the objects themselves (parameters, controller, reference), so a config
         changed with ``dataclasses.replace`` is written as it is, not as it was read.
         """
-        data = {name: _plain(dataclasses.asdict(t)) for name, t in self.tables().items()}
+        data = {name: _plain(_without_none(dataclasses.asdict(t)))
+                for name, t in self.tables().items()}
         controller = self.controller.to_table()
         if self.controller.params != self.params:
             c_preset, c_overrides = _as_preset_and_overrides(self.controller.params, "paper")
@@ -176,7 +211,7 @@ class SimulationConfig:
         data["controller"] = _plain(controller)
         data["reference"] = _plain(_reference_dict(self.reference_table, self.reference))
         order = ("model", "simulation", "initial", "controller", "reference", "sensors",
-                 "actuators", "disturbance")
+                 "actuators", "disturbance", "estimator", "rig")
         return {name: data[name] for name in order}
 
     def to_toml(self) -> str:
@@ -208,6 +243,11 @@ def _reference_kind(table: Any) -> str:
 
 def _to_reference(table: Any) -> Reference:
     return table if isinstance(table, Reference) else table.to_reference()
+
+
+def _without_none(table: dict[str, Any]) -> dict[str, Any]:
+    """TOML has no null: a key left at None (a default derived elsewhere) is not written."""
+    return {k: v for k, v in table.items() if v is not None}
 
 
 def _plain(table: dict[str, Any]) -> dict[str, Any]:
@@ -284,7 +324,7 @@ def _table_error(table: str, cls: type, exc: msgspec.ValidationError, data: Any)
     return ConfigError(f"[{table}] {path.lstrip('.')} = {_lookup(data, path)!r}: {text}")
 
 
-def _validated(table: str, cls: type, data: Any) -> Any:
+def validate_table(table: str, cls: type, data: Any) -> Any:
     """``data`` checked against the declaration ``cls``: keys, types, bounds, finiteness."""
     if not isinstance(data, dict):
         raise ConfigError(f"[{table}] must be a table, got {data!r}")
@@ -312,7 +352,7 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
         if name not in TABLES and name not in OTHER_TABLES:
             known = ", ".join([*TABLES, *OTHER_TABLES])
             raise ConfigError(f"unknown table [{name}] (known: {known})")
-    tables = {name: _validated(name, cls, data.get(name, {})) for name, cls in TABLES.items()}
+    tables = {name: validate_table(name, cls, data.get(name, {})) for name, cls in TABLES.items()}
     plant = _plant(tables["model"])
     controller = _controller(data.get("controller", {}), plant)
     reference_table = _reference(data.get("reference", {}))
@@ -355,12 +395,18 @@ def _build(tables: dict[str, Any], controller: ControllerDesign, reference_table
     disturbance: DisturbanceTable = tables["disturbance"]
     values = {f.name: getattr(t, f.name) for t in (sim, sensors, disturbance)
               for f in keys_of(type(t))}
-    options = SimulationOptions(delay_steps=delay_steps,
-                                **{k: v for k, v in values.items() if k in _OPTION_KEYS})
+    est: EstimatorTable = tables["estimator"]
+    use_gamma = est.use_gamma if est.use_gamma is not None else controller.name in GAMMA_KINDS
+    options = SimulationOptions(
+        delay_steps=delay_steps, estimator=est.kind, estimator_cutoff=est.cutoff,
+        estimator_accel_std=est.accel_std, estimator_use_gamma=use_gamma,
+        **{k: v for k, v in values.items() if k in _OPTION_KEYS},
+    )
     return SimulationConfig(
         params=params, preset=tables["model"].preset, controller=controller,
         reference=reference, reference_table=reference_table, initial_state=x0,
         duration=sim.duration, dt=sim.dt, substeps=sim.substeps, options=options,
+        rig=tables["rig"],
     )  # fmt: skip
 
 
@@ -377,13 +423,13 @@ def _controller(table: Any, plant: Parameters) -> ControllerDesign:
     model = {k: v for k, v in table.items() if k in CONTROLLER_MODEL_KEYS}
     ctrl_params = plant
     if model:
-        model_table = _validated("controller", ModelTable, model)
+        model_table = validate_table("controller", ModelTable, model)
         try:
             ctrl_params = get_preset(model_table.preset).with_overrides(**model_table.parameters)
         except ParameterError as exc:
             raise ConfigError(f"[controller.parameters]: {exc}") from None
     try:
-        return dataclasses.replace(_validated("controller", design, gains), params=ctrl_params)
+        return dataclasses.replace(validate_table("controller", design, gains), params=ctrl_params)
     except ConfigError as exc:
         if "unknown key" in str(exc):
             known = ", ".join(sorted([*(f.name for f in keys_of(design)), "kind",
@@ -403,5 +449,5 @@ def _reference(table: Any) -> Any:
             f"[reference] kind = {kind!r} is unknown (known: {', '.join(REFERENCE_KINDS)})"
         )
     args = {k: v for k, v in table.items() if k != "kind"}
-    return _validated("reference", REFERENCE_KINDS[kind], args)
+    return validate_table("reference", REFERENCE_KINDS[kind], args)
 

@@ -109,6 +109,47 @@ class DisturbanceTable:
 
 
 @dataclass(frozen=True)
+class EstimatorTable:
+    """``[estimator]``: the rates the controller sees (``simulation.estimators``)."""
+
+    kind: Annotated[Literal["exact", "derivative", "kalman"], key(
+        "'exact': the true rates (simulation only); 'derivative': filtered backward "
+        "difference of the measured angles; 'kalman': steady-state Kalman filter per "
+        "axis")] = "exact"
+    cutoff: Annotated[float, key("low-pass cutoff of the derivative estimator", "Hz",
+                                 gt=0)] = 7.0
+    accel_std: Annotated[float, key("Kalman process noise on the acceleration", "rad/s^2",
+                                    gt=0)] = 1.0
+    use_gamma: Annotated[bool | None, key(
+        "Kalman prediction driven by the controller's commanded acceleration gamma "
+        "(default: true for cascade and cascade-plus, whose diagnostics hold it)")] = None
+
+
+@dataclass(frozen=True)
+class RigTable:
+    """``[rig]``: the runner's safety layer and the twin's watchdog (``twinrotor run``,
+    ``twinrotor twin``; a simulation ignores it)."""
+
+    u_max: Annotated[float | None, key("clamp of every command, in (0, plant u_max] "
+                                       "(default: the plant's u_max)", "V")] = None
+    max_slew: Annotated[float, key("|du/dt| limit (0: none)", "V/s", ge=0)] = 0.0
+    psi_min: Annotated[float | None, key("soft pitch limit: beyond it 0 V and stop "
+                                         "(default: 0.05 rad inside the stop)", "rad")] = None
+    psi_max: Annotated[float | None, key("soft pitch limit (default: 0.05 rad inside the "
+                                         "stop)", "rad")] = None
+    phi_min: Annotated[float | None, key("soft yaw limit (default: 0.05 rad inside the stop)",
+                                         "rad")] = None
+    phi_max: Annotated[float | None, key("soft yaw limit (default: 0.05 rad inside the stop)",
+                                         "rad")] = None
+    lost_periods: Annotated[int, key("stop after this many periods without a measurement",
+                                     ge=1)] = 3
+    watchdog_periods: Annotated[int, key("twin: 0 V after this many periods without a "
+                                         "command", ge=1)] = 5
+    timeout: Annotated[float, key("lock-step: longest wait for the rig's answer", "s",
+                                  gt=0)] = 1.0
+
+
+@dataclass(frozen=True)
 class PaperTable:
     """``[reference] kind = "paper"``: Eqs. 65-68."""
 
@@ -135,6 +176,8 @@ TABLES: dict[str, type] = {
     "sensors": SensorsTable,
     "actuators": ActuatorsTable,
     "disturbance": DisturbanceTable,
+    "estimator": EstimatorTable,
+    "rig": RigTable,
 }
 #: the ``[reference]`` table by ``kind``
 REFERENCE_KINDS: dict[str, type] = {

@@ -1,5 +1,6 @@
-"""Command line: ``twinrotor simulate | compare | montecarlo | app``. Thin by design: parse,
-call the library, write files, print a summary.
+"""Command line: ``twinrotor simulate | compare | montecarlo | twin | run | app``.
+
+Thin by design: parse, call the library, write files, print a summary.
 
 Each subcommand is a module with ``add_parser(sub)``, which adds its subparser and sets
 ``handler`` (a function of the parsed arguments returning the exit code). A new command
@@ -17,6 +18,7 @@ from twinrotor import __version__
 from twinrotor.app import cli as app
 from twinrotor.cli import compare, montecarlo, simulate
 from twinrotor.cli._common import USER_ERRORS, Parser
+from twinrotor.rig import cli as rig
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -24,6 +26,8 @@ COMMANDS: list[Callable[[argparse._SubParsersAction], object]] = [
     simulate.add_parser,
     compare.add_parser,
     montecarlo.add_parser,
+    rig.add_twin_parser,
+    rig.add_run_parser,
     app.add_parser,
 ]
 
