@@ -4,6 +4,7 @@ parse, call the library, write files, print a summary."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -38,6 +39,9 @@ def _add_simulate(sub) -> None:
     p.add_argument("--out", type=Path, help="output folder (default twinrotor-out/simulate-TIME)")
     p.add_argument("--every", type=int, default=1, metavar="N",
                    help="keep every N-th controller sample in the files (default 1: all)")
+    p.add_argument("--record", choices=("true", "measured"),
+                   help="state columns: the true state, or what the sensors reported, with no "
+                   "rate columns, as a rig logs it (default: [output] record, else true)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--pdf", action="store_true", help="also write the figures as PDF")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -49,6 +53,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from twinrotor.simulation.run import resolve_config, simulate
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)
+    if args.record is not None:
+        cfg = dataclasses.replace(cfg, options=dataclasses.replace(cfg.options, record=args.record))
     out = args.out or default_out("simulate")
     check_out_folder(out, overwrite=args.overwrite)
     result = simulate(cfg, record_every=args.every)

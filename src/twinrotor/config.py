@@ -5,6 +5,7 @@ Schema (every table and key optional; defaults give the paper's Section 4 scenar
     [model]
     preset = "paper"            # or "paper-as-printed"
     [model.parameters]          # plant overrides by name, e.g. k_um = 8.0
+    lock = "none"               # axes pinned: "none" | "psi" | "phi" | "both"
     [simulation]
     duration = 400.0            # s
     dt = 0.001                  # s, controller period (zero-order hold)
@@ -15,6 +16,8 @@ Schema (every table and key optional; defaults give the paper's Section 4 scenar
     [initial]                   # psi, phi, dpsi, dphi, omega_m, omega_t; the rest are 0
     [controller]
     kind = "cascade"            # a name of twinrotor.control.designs.CONTROLLERS
+                                # ("program": file = "program.csv", columns t, u_m, u_t,
+                                # relative to the config file)
     kp_e = [10.5, 6.2]          # ... the design's own fields
     [controller.parameters]     # the controller's model, if not the plant's
     [reference]
@@ -23,6 +26,9 @@ Schema (every table and key optional; defaults give the paper's Section 4 scenar
                                 # resolution_phi (encoder quantization, rad)
     [actuators]                 # delay (s, a whole number of controller periods)
     [disturbance]               # torque_psi, torque_phi (N m), torque_std (N m, per period)
+    [output]
+    record = "true"             # "measured": the state columns hold what the sensors
+                                # reported, no rates (the log a rig writes)
 """
 
 from __future__ import annotations
@@ -38,7 +44,9 @@ import numpy as np
 
 from twinrotor._checks import STATE_NAMES
 from twinrotor.control.base import ControllerDesign
-from twinrotor.control.designs import CONTROLLERS, CascadeController
+from twinrotor.control.designs import CONTROLLERS, CascadeController, ProgramController
+from twinrotor.control.program import read_program
+from twinrotor.model.plant import LOCKS
 from twinrotor.parameters import ParameterError, Parameters, get_preset
 from twinrotor.references import (
     ConstantReference,
@@ -72,6 +80,8 @@ class SimulationOptions:
     seed: int = 0
     settle_time: float = 10.0  # s
     band: float = 0.01  # rad
+    lock: str = "none"  # axes pinned ([model] lock): "none" | "psi" | "phi" | "both"
+    record: str = "true"  # [output] record: "true" state or "measured" signals
 
     @property
     def random(self) -> bool:
@@ -93,6 +103,8 @@ class SimulationOptions:
         v[L.OPT_SEED] = self.seed if self.random else -1.0
         v[L.OPT_SETTLE_TIME] = self.settle_time
         v[L.OPT_BAND] = self.band
+        v[L.OPT_LOCK] = LOCKS[self.lock]
+        v[L.OPT_RECORD_MEASURED] = 1.0 if self.record == "measured" else 0.0
         return v
 
 
@@ -151,7 +163,7 @@ class SimulationConfig:
             table_matches = False
         reference = self.reference_table if table_matches else _reference_table(self.reference)
         return {
-            "model": {"preset": preset, "parameters": overrides},
+            "model": {"preset": preset, "parameters": overrides, "lock": o.lock},
             "simulation": {
                 "duration": self.duration, "dt": self.dt, "substeps": self.substeps,
                 "settle_time": o.settle_time, "band": o.band, "seed": o.seed,
@@ -169,6 +181,7 @@ class SimulationConfig:
                 "torque_psi": o.torque_psi, "torque_phi": o.torque_phi,
                 "torque_std": o.torque_std,
             },
+            "output": {"record": o.record},
         }  # fmt: skip
 
     def to_toml(self) -> str:
@@ -206,7 +219,7 @@ def _plain(table: dict[str, Any]) -> dict[str, Any]:
 # -- parsing -----------------------------------------------------------------------------
 
 _TABLES = {
-    "model": {"preset", "parameters"},
+    "model": {"preset", "parameters", "lock"},
     "simulation": {"duration", "dt", "substeps", "settle_time", "band", "seed"},
     "initial": set(STATE_NAMES),
     "controller": None,  # checked against the design's fields
@@ -214,6 +227,7 @@ _TABLES = {
     "sensors": {"noise_psi", "noise_phi", "noise_omega", "resolution_psi", "resolution_phi"},
     "actuators": {"delay"},
     "disturbance": {"torque_psi", "torque_phi", "torque_std"},
+    "output": {"record"},
     "montecarlo": None,  # a study's table (twinrotor.montecarlo); a single run ignores it
 }
 
@@ -241,7 +255,7 @@ def load_config(path: str | Path) -> SimulationConfig:
     path = Path(path)
     data = read_toml(path)
     try:
-        return from_dict(data)
+        return from_dict(data, base_dir=path.parent)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
 
@@ -273,8 +287,9 @@ def _check_keys(table: str, given: dict[str, Any], allowed: set[str]) -> None:
             raise ConfigError(f"unknown key {key!r} in [{table}] (known keys: {known})")
 
 
-def from_dict(data: dict[str, Any]) -> SimulationConfig:
-    """Validate nested tables (as read from TOML) into a SimulationConfig."""
+def from_dict(data: dict[str, Any], base_dir: Path | None = None) -> SimulationConfig:
+    """Validate nested tables (as read from TOML) into a SimulationConfig; relative file
+    names (a program's ``file``) are taken from ``base_dir`` (default: the working folder)."""
     if not isinstance(data, dict):
         raise ConfigError(f"configuration must be a table, got {type(data).__name__}")
     for table, value in data.items():
@@ -324,8 +339,19 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
             f"[{params.phi_min}, {params.phi_max}]"
         )
 
+    lock = _choice("model", "lock", model.get("lock", "none"), tuple(LOCKS))
+    record = _choice("output", "record", data.get("output", {}).get("record", "true"),
+                     ("true", "measured"))
+    for axis, name in ((0, "psi"), (1, "phi")):
+        if lock in (name, "both") and x0[2 + axis] != 0.0:
+            raise ConfigError(f"[initial] d{name} = {x0[2 + axis]!r} rad/s but [model] lock = "
+                              f"{lock!r} pins {name}: a locked axis starts at rest")
+
     controller_table = dict(data.get("controller", {"kind": "cascade"}))
-    controller = _controller(controller_table, params)
+    if controller_table.get("kind") == ProgramController.name:
+        controller = _program(controller_table, params, dt, duration, base_dir)
+    else:
+        controller = _controller(controller_table, params)
     reference_table = dict(data.get("reference", {"kind": "paper"}))
     reference = _reference(reference_table)
 
@@ -347,6 +373,8 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
         seed=seed,
         settle_time=settle,
         band=band,
+        lock=lock,
+        record=record,
     )
     return SimulationConfig(
         params=params, preset=preset,
@@ -379,6 +407,28 @@ def _controller(table: dict[str, Any], plant: Parameters) -> ControllerDesign:
         return design(params=ctrl_params, **kwargs)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"[controller]: {exc}") from None
+
+
+def _choice(table: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ConfigError(f"[{table}] {key} = {value!r} is unknown (known: {', '.join(allowed)})")
+    return value
+
+
+def _program(table: dict[str, Any], plant: Parameters, dt: float, duration: float,
+             base_dir: Path | None) -> ProgramController:
+    """``[controller] kind = "program"``: the schedule of ``file`` on the controller grid."""
+    _check_keys("controller", table, {"kind", "file"})
+    name = table.get("file")
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"[controller] kind = 'program' needs file = \"program.csv\", "
+                          f"got {name!r}")
+    path = Path(name) if base_dir is None else Path(base_dir) / name
+    try:
+        schedule = read_program(path, dt, duration)
+    except ValueError as exc:
+        raise ConfigError(f"[controller] {exc}") from None
+    return ProgramController(params=plant, file=str(path.resolve()), schedule=schedule)
 
 
 def _reference(table: dict[str, Any]) -> Reference:

@@ -22,7 +22,7 @@ from pathlib import Path
 from twinrotor.simulation.layout import SIGNALS
 from twinrotor.simulation.run import Result
 
-__all__ = ["atomic_folder", "check_out_folder", "write_result"]
+__all__ = ["atomic_folder", "check_out_folder", "trajectory_columns", "write_result"]
 
 
 def check_out_folder(out: Path, *, overwrite: bool = False) -> None:
@@ -50,6 +50,14 @@ def atomic_folder(out: Path, *, overwrite: bool = False) -> Iterator[Path]:
     os.replace(tmp, out)
 
 
+def trajectory_columns(cfg) -> tuple[str, ...]:
+    """The columns of a trajectory file: every signal, but no rates when the state
+    columns hold measured signals (``[output] record = "measured"``)."""
+    if cfg.options.record == "measured":
+        return tuple(name for name in SIGNALS if name not in ("dpsi", "dphi"))
+    return SIGNALS
+
+
 def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("csv", "parquet")
                  ) -> list[Path]:
     """Write trajectory, metrics and resolved config of ``result`` into ``folder``."""
@@ -59,11 +67,12 @@ def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("c
 
     folder = Path(folder)
     written = []
-    table = pa.table({name: result.record[:, i] for i, name in enumerate(SIGNALS)})
+    names = trajectory_columns(result.config)
+    table = pa.table({name: result.record[:, SIGNALS.index(name)] for name in names})
     if "csv" in formats:
         written.append(folder / "trajectory.csv")
         with written[-1].open("wb") as fh:  # plain header, then the values as pyarrow writes them
-            fh.write((",".join(SIGNALS) + "\n").encode())
+            fh.write((",".join(names) + "\n").encode())
             pyarrow.csv.write_csv(table, fh, pyarrow.csv.WriteOptions(include_header=False))
     if "parquet" in formats:
         written.append(folder / "trajectory.parquet")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import NamedTuple
 
@@ -202,9 +202,35 @@ class CascadePlusController(CascadeController):
         return np.array(g, dtype=np.float64)
 
 
+@dataclass(frozen=True)
+class ProgramController(ControllerDesign):
+    """Plays a voltage schedule, no feedback (``control.program``): the identification
+    experiments. ``schedule`` is (n_steps + 1, 2) [u_m, u_t] in V on the controller grid
+    (``control.program.sample_program``); ``file`` is where it was read from."""
+
+    file: str = ""
+    schedule: np.ndarray = field(default_factory=lambda: np.zeros((1, 2)), compare=False,
+                                 repr=False)
+    kind = dispatch.PROGRAM
+    name = "program"
+
+    def __post_init__(self) -> None:
+        sched = np.ascontiguousarray(self.schedule, dtype=np.float64)
+        if sched.ndim != 2 or sched.shape[1] != 2 or not np.isfinite(sched).all():
+            raise ValueError("a program's schedule must be finite [u_m, u_t] rows")
+        object.__setattr__(self, "schedule", sched)
+
+    def gains_vector(self) -> np.ndarray:
+        return np.ascontiguousarray(self.schedule.T).ravel()
+
+    def to_table(self) -> dict[str, object]:
+        return {"kind": self.name, "file": self.file}
+
+
 CONTROLLERS: dict[str, type[ControllerDesign]] = {
     CascadeController.name: CascadeController,
     PidController.name: PidController,
     LqrController.name: LqrController,
     CascadePlusController.name: CascadePlusController,
+    ProgramController.name: ProgramController,
 }

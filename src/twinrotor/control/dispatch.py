@@ -15,11 +15,13 @@ from twinrotor.control.cascade import cascade_law
 from twinrotor.control.cascade_plus import cascade_plus_law
 from twinrotor.control.lqr import lqr_law
 from twinrotor.control.pid import pid_law
+from twinrotor.control.program import program_law
 
 CASCADE = 0
 PID = 1
 LQR = 2
 CASCADE_PLUS = 3
+PROGRAM = 4
 STATUS_UNKNOWN_KIND = 99
 STATE_SIZE = 8  # length of cstate every kind receives
 DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
@@ -39,4 +41,6 @@ def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, di
         return lqr_law(x, ref, gains, p, cstate, dt, diag)
     if kind == CASCADE_PLUS:
         return cascade_plus_law(x, ref, gains, p, cstate, dt, diag)
+    if kind == PROGRAM:
+        return program_law(t, gains, dt, diag)
     return 0.0, 0.0, STATUS_UNKNOWN_KIND

@@ -67,7 +67,9 @@ OPT_DELAY_STEPS = 5
 OPT_TAU_PSI, OPT_TAU_PHI, OPT_TAU_STD = 6, 7, 8
 OPT_SEED = 9  # < 0: no random draws at all
 OPT_SETTLE_TIME, OPT_BAND = 10, 11
-N_OPTIONS = 12
+OPT_LOCK = 12  # axes pinned: model.plant.LOCK_* ([model] lock)
+OPT_RECORD_MEASURED = 13  # > 0: the record's state columns hold the sensed signals
+N_OPTIONS = 14
 
 STATUS_OK = 0
 STATUS_DIVERGED = 2

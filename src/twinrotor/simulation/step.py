@@ -16,7 +16,8 @@ Timing of period k, from t_k = k dt to t_{k+1}:
    (0 V before the first one comes out), is saturated at +-u_max, the record row of
    sample k is written (true state, reference, diagnostics, applied voltage), a random
    disturbance torque is drawn if asked for, and the plant makes ``substeps`` classic
-   RK4 steps of dt/substeps with the voltage held (zero-order hold).
+   RK4 steps of dt/substeps with the voltage held (zero-order hold) and the axes of
+   ``[model] lock`` pinned.
 
 Random draws (noise, then the torque) come from numba's generator, seeded once per run,
 in this fixed order, so a run is reproducible from its seed whichever loop drives it.
@@ -55,6 +56,8 @@ from twinrotor.simulation.layout import (
     OPT_QUANT_PSI,
     OPT_TAU_PHI,
     OPT_TAU_PSI,
+    OPT_LOCK,
+    OPT_RECORD_MEASURED,
     OPT_TAU_STD,
     STATUS_DIVERGED,
     STATUS_OK,
@@ -127,22 +130,33 @@ def delay_and_saturate(k: int, raw_m: float, raw_t: float, queue, u_max: float):
 
 @njit(cache=True, error_model="numpy")
 def hold(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float,
-         substeps: int, work) -> None:
-    """The plant over one period with the voltage held: ``substeps`` RK4 steps of h."""
+         substeps: int, work, lock: int = 0) -> None:
+    """The plant over one period with the voltage held: ``substeps`` RK4 steps of h,
+    with the axes ``lock`` pins (``model.plant.LOCK_*``) held."""
     for _ in range(substeps):
-        rk4_step(x, u_m, u_t, p, tau_psi, tau_phi, h, work)
+        rk4_step(x, u_m, u_t, p, tau_psi, tau_phi, h, work, lock)
 
 
 @njit(cache=True, error_model="numpy")
 def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int, opts,
                        noisy: bool, scratch, row, advance: bool) -> int:
     """The record row of sample k, then (if ``advance``) the plant from t_k to t_{k+1}
-    under the applied voltage (u_m, u_t). Returns STATUS_OK or STATUS_DIVERGED."""
+    under the applied voltage (u_m, u_t). Returns STATUS_OK or STATUS_DIVERGED.
+
+    With ``OPT_RECORD_MEASURED`` the state columns hold what ``sense`` reported (the rate
+    columns are NaN: a rig measures angles, not rates), as a rig's log would."""
     ref = scratch[SCRATCH_REF]
     diag = scratch[SCRATCH_DIAG]
     row[COL_T] = k * dt
-    for i in range(6):
-        row[COL_STATE + i] = x[i]
+    if opts[OPT_RECORD_MEASURED] > 0.0:
+        xm = scratch[SCRATCH_MEASURED]
+        for i in range(6):
+            row[COL_STATE + i] = xm[i]
+        row[COL_STATE + 2] = np.nan
+        row[COL_STATE + 3] = np.nan
+    else:
+        for i in range(6):
+            row[COL_STATE + i] = x[i]
     for i in range(4):
         row[COL_REF + i] = ref[i]
     row[COL_OMEGA_M_REF] = diag[0]
@@ -158,7 +172,8 @@ def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps
     if noisy and opts[OPT_TAU_STD] > 0.0:
         tau_psi += opts[OPT_TAU_STD] * np.random.standard_normal()
         tau_phi += opts[OPT_TAU_STD] * np.random.standard_normal()
-    hold(x, u_m, u_t, p, tau_psi, tau_phi, dt / substeps, substeps, scratch[SCRATCH_WORK])
+    hold(x, u_m, u_t, p, tau_psi, tau_phi, dt / substeps, substeps, scratch[SCRATCH_WORK],
+         int(opts[OPT_LOCK]))
     for i in range(6):
         if not abs(x[i]) < DIVERGENCE_LIMIT:
             return STATUS_DIVERGED

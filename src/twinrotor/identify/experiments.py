@@ -1,0 +1,163 @@
+"""The identification experiments: a voltage program, the lock it needs, what it excites.
+
+``twinrotor experiment NAME --out DIR`` writes ``DIR/program.csv`` (the schedule, rows
+at its change points; the simulator holds each row until the next one) and
+``DIR/run.toml``: a simulate config that plays it on the nominal plant with the lock,
+a realistic sensor model (4096-count encoders, 1 rad/s tacho noise) and
+``record = "measured"``, so that ``twinrotor simulate --config DIR/run.toml`` writes a
+log in exactly a rig's format. Every program stays within +-u_max and, on the nominal
+plant, off the stops (``tests/test_identify.py`` checks both).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twinrotor.identify.lumps import LUMPS
+
+__all__ = ["ENCODER_RESOLUTION", "EXPERIMENTS", "Experiment", "experiment_config", "write_experiment"]
+
+ENCODER_RESOLUTION = 2 * math.pi / 4096  # rad, a 4096-count encoder
+TACHO_NOISE = 1.0  # rad/s
+DT = 1e-3  # s, controller period of the experiments
+
+
+def _levels(rng: np.random.Generator, t0: float, t1: float, amplitude: float,
+            hold: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Random levels in [-amplitude, amplitude] held for random times in ``hold`` (s)."""
+    times, values = [], []
+    t = t0
+    while t < t1:
+        times.append(t)
+        values.append(rng.uniform(-amplitude, amplitude))
+        t = round(t + rng.uniform(*hold), 3)
+    return np.array(times), np.array(values)
+
+
+def _merge(duration: float, *channels: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Rows (t, u_m, u_t) at the union of the channels' change points, ZOH of each."""
+    times = np.unique(np.concatenate([[0.0, duration], *(c[0] for c in channels)]))
+    cols = []
+    for t_c, v_c in channels:
+        index = np.searchsorted(t_c, times + 1e-9, side="right") - 1
+        cols.append(np.where(index >= 0, v_c[np.clip(index, 0, None)], 0.0))
+    return np.column_stack([times, *cols])
+
+
+def _staircase(t0: float, levels: list[float], step: float) -> tuple[np.ndarray, np.ndarray]:
+    return t0 + step * np.arange(len(levels)), np.array(levels, dtype=float)
+
+
+def _rotors() -> np.ndarray:
+    rng = np.random.default_rng(1201)
+    up = [0.6, 1.2, 1.8, 2.4, 0.0, -0.6, -1.2, -1.8, -2.4, 0.0]
+    m = _staircase(0.5, up, 2.5)
+    t = _staircase(0.5, [-v for v in up], 2.5)
+    pm = _levels(rng, 25.5, 60.0, 2.4, (0.2, 1.2))
+    pt = _levels(rng, 25.5, 60.0, 2.4, (0.2, 1.2))
+    return _merge(60.0, (np.r_[m[0], pm[0]], np.r_[m[1], pm[1]]),
+                  (np.r_[t[0], pt[0]], np.r_[t[1], pt[1]]))
+
+
+def _pitch_swing() -> np.ndarray:
+    off = (np.array([0.0]), np.array([0.0]))
+    return _merge(60.0, off, off)
+
+
+def _pitch_thrust() -> np.ndarray:
+    rng = np.random.default_rng(1202)
+    m = _staircase(0.5, [0.8, 1.2, 1.5, 1.0, 0.4, -0.4, -0.7, 0.0], 3.0)
+    pm = _levels(rng, 24.5, 60.0, 1.0, (0.5, 2.5))
+    pm = (pm[0], np.clip(pm[1] + 0.4, -0.7, 1.4))
+    pt = _levels(rng, 12.5, 60.0, 2.0, (0.3, 1.5))
+    return _merge(60.0, (np.r_[m[0], pm[0]], np.r_[m[1], pm[1]]),
+                  (np.r_[0.0, pt[0]], np.r_[0.0, pt[1]]))
+
+
+def _yaw() -> np.ndarray:
+    rng = np.random.default_rng(1203)
+    t = _staircase(0.5, [0.35, 0.5, 0.0, -0.5, -0.75, 0.0], 6.0)
+    pt = _levels(rng, 36.5, 90.0, 0.5, (1.0, 4.0))
+    m = _staircase(36.5, [1.2, 0.0, -1.2, 0.0], 6.0)
+    pm = _levels(rng, 60.5, 90.0, 1.2, (1.0, 4.0))
+    return _merge(90.0, (np.r_[0.0, m[0], pm[0]], np.r_[0.0, m[1], pm[1]]),
+                  (np.r_[t[0], pt[0]], np.r_[t[1], pt[1]]))
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One identification experiment (see the module docstring)."""
+
+    name: str
+    excites: str
+    lock: str
+    duration: float
+    program: Callable[[], np.ndarray]
+    initial: dict[str, float] = field(default_factory=dict)
+    channels: tuple[str, ...] = ()
+
+    @property
+    def lumps(self) -> tuple[str, ...]:
+        """The lumped coefficients this experiment determines (``lumps.LUMPS``)."""
+        return tuple(name for name, lump in LUMPS.items() if lump.experiment == self.name)
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    e.name: e
+    for e in (
+        Experiment("rotors", "staircases and random levels on both rotors in both directions, "
+                   "beam locked: the motor and load coefficients of Eqs. 7-11",
+                   "both", 60.0, _rotors, channels=("omega_m", "omega_t")),
+        Experiment("pitch-swing", "rotors off, the beam released from psi = -0.25 rad with yaw "
+                   "locked: gravity and pitch friction (relative to the inertia)",
+                   "phi", 60.0, _pitch_swing, {"psi": -0.25}, channels=("psi",)),
+        Experiment("pitch-thrust", "main-rotor staircases and levels, tail-rotor levels, yaw "
+                   "locked: C_Tm+-, C_Rt and k_gt (relative to the inertia)",
+                   "phi", 60.0, _pitch_thrust, {"psi": -0.62}, channels=("psi",)),
+        Experiment("yaw", "tail- then main-rotor steps and levels, pitch locked at 0: C_Tt+-, "
+                   "C_Rm+-, k_gm, the cable C_c and yaw friction (relative to the inertia)",
+                   "psi", 90.0, _yaw, channels=("phi",)),
+    )
+}
+
+
+def experiment_config(experiment: Experiment) -> dict:
+    """The simulate config (as TOML tables) that plays ``experiment`` as a rig would log it."""
+    return {
+        "model": {"preset": "paper", "lock": experiment.lock, "parameters": {}},
+        "simulation": {"duration": experiment.duration, "dt": DT, "seed": 1},
+        "initial": dict(experiment.initial),
+        "controller": {"kind": "program", "file": "program.csv"},
+        "sensors": {"resolution_psi": ENCODER_RESOLUTION, "resolution_phi": ENCODER_RESOLUTION,
+                    "noise_omega": TACHO_NOISE},
+        "output": {"record": "measured"},
+    }
+
+
+def write_experiment(name: str, folder) -> list:
+    """Write ``program.csv`` and ``run.toml`` of experiment ``name`` into ``folder``."""
+    from pathlib import Path
+
+    import tomli_w
+
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r} (known: {', '.join(EXPERIMENTS)})")
+    exp = EXPERIMENTS[name]
+    folder = Path(folder)
+    rows = exp.program()
+    program = folder / "program.csv"
+    with program.open("w") as fh:
+        fh.write("t,u_m,u_t\n")
+        for t, u_m, u_t in rows:
+            fh.write(f"{float(t)!r},{float(u_m)!r},{float(u_t)!r}\n")
+    run = folder / "run.toml"
+    header = (f"# twinrotor experiment {name}: {exp.excites}.\n"
+              f"# Determines: {', '.join(exp.lumps)}.\n"
+              "# Point it at another plant by editing [model.parameters]; record the log with\n"
+              "#   twinrotor simulate --config run.toml --out LOG\n")
+    run.write_text(header + tomli_w.dumps(experiment_config(exp)))
+    return [program, run]
