@@ -11,9 +11,10 @@ import twinrotor as tr
 from twinrotor.cli import main
 from twinrotor.model.plant import LOCKS, plant_rhs_locked
 
+PROGRAM = "t,u_m,u_t\n0,1.2,-0.8\n0.5,-1.5,1.0\n1,-1.5,1.0\n"
 
-def _config(tmp_path, lock="none", record="true", program="t,u_m,u_t\n0,1.2,-0.8\n0.5,-1.5,1.0\n1,-1.5,1.0\n",
-            duration=1.0, extra=""):
+
+def _config(tmp_path, lock="none", record="true", program=PROGRAM, duration=1.0, extra=""):
     (tmp_path / "program.csv").write_text(program)
     path = tmp_path / "run.toml"
     path.write_text(

@@ -8,6 +8,7 @@ from twinrotor.config import ConfigError, SimulationConfig, SimulationOptions, l
 from twinrotor.control.base import ControllerDesign, ControllerError, SampledController
 from twinrotor.control.designs import CONTROLLERS, CascadeController
 from twinrotor.gym.registration import register_on_gymnasium_import
+from twinrotor.identify import IdentificationResult, identify
 from twinrotor.model.terms import (
     coriolis_matrix,
     dynamics,
@@ -40,6 +41,7 @@ __all__ = [
     "ConstantReference",
     "ControllerDesign",
     "ControllerError",
+    "IdentificationResult",
     "MultisineReference",
     "PaperReference",
     "ParameterError",
@@ -55,6 +57,7 @@ __all__ = [
     "friction_vector",
     "gamma_vector",
     "gravity_vector",
+    "identify",
     "input_matrix",
     "load_config",
     "mass_matrix",

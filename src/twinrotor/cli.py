@@ -97,8 +97,10 @@ def _summary(result) -> str:
 
 def _commands() -> list[Callable]:
     from twinrotor import cli_compare, cli_montecarlo
+    from twinrotor.identify import cli as identify_cli
 
-    return [_add_simulate, cli_compare.add_parser, cli_montecarlo.add_parser]
+    return [_add_simulate, cli_compare.add_parser, cli_montecarlo.add_parser,
+            identify_cli.add_experiment_parser, identify_cli.add_identify_parser]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -35,20 +35,21 @@ def sample_program(t, u_m, u_t, dt: float, duration: float, source: str = "progr
     bad = ~np.isfinite(np.column_stack([t, u])).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))
-        raise ValueError(f"{source}: row {i + 1} has a non-finite value "
-                         f"(t = {float(t[i])!r}, u_m = {float(u[i, 0])!r}, u_t = {float(u[i, 1])!r})")
+        raise ValueError(f"{source}: row {i + 1} has a non-finite value (t = {float(t[i])!r}, "
+                         f"u_m = {float(u[i, 0])!r}, u_t = {float(u[i, 1])!r})")
     steps = np.diff(t)
     if (steps <= 0).any():
         i = int(np.argmax(steps <= 0))
-        raise ValueError(f"{source}: time must increase, but row {i + 2} has t = {float(t[i + 1])!r} "
-                         f"after t = {float(t[i])!r}")
+        raise ValueError(f"{source}: time must increase, but row {i + 2} has "
+                         f"t = {float(t[i + 1])!r} after t = {float(t[i])!r}")
     n_steps = round(duration / dt)
     tol = 1e-9 * max(1.0, duration)
     if t[0] > tol:
         raise ValueError(f"{source}: the program starts at t = {float(t[0])!r} s, not at 0")
     if t[-1] < (n_steps - 1) * dt - tol:
-        raise ValueError(f"{source}: the program ends at t = {float(t[-1])!r} s, before the run's last "
-                         f"period starts at {(n_steps - 1) * dt!r} s (duration {duration!r} s)")
+        raise ValueError(f"{source}: the program ends at t = {float(t[-1])!r} s, before the "
+                         f"run's last period starts at {(n_steps - 1) * dt!r} s "
+                         f"(duration {duration!r} s)")
     grid = np.arange(n_steps + 1) * dt
     index = np.searchsorted(t, grid + tol, side="right") - 1
     return np.ascontiguousarray(u[np.clip(index, 0, t.size - 1)])

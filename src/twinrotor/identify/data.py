@@ -49,7 +49,7 @@ def _read_table(path: Path) -> dict[str, np.ndarray]:
         raise ValueError(f"log {str(path)!r} not found")
     try:
         frame = pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
-    except Exception as exc:  # noqa: BLE001 - any reader failure is a bad file
+    except Exception as exc:
         raise ValueError(f"log {str(path)!r} cannot be read: {exc}".splitlines()[0]) from None
     missing = [c for c in REQUIRED if c not in frame.columns]
     if missing:

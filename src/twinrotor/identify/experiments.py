@@ -19,7 +19,9 @@ import numpy as np
 
 from twinrotor.identify.lumps import LUMPS
 
-__all__ = ["ENCODER_RESOLUTION", "EXPERIMENTS", "Experiment", "experiment_config", "write_experiment"]
+__all__ = [
+    "ENCODER_RESOLUTION", "EXPERIMENTS", "Experiment", "experiment_config", "write_experiment",
+]
 
 ENCODER_RESOLUTION = 2 * math.pi / 4096  # rad, a 4096-count encoder
 TACHO_NOISE = 1.0  # rad/s

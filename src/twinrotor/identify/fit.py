@@ -146,6 +146,11 @@ class _Problem:
                 out.append((rec[:, :, CHANNEL_COLUMN[c]] - meas) / self.sigma[i][c])
         return np.concatenate(out, axis=1)
 
+    def segments(self) -> list[int]:
+        """Lengths of the residual vector's pieces (one per log and channel)."""
+        return [h + 1 for h, log in zip(self.horizon, self.logs, strict=True)
+                for _ in log.experiment.channels]
+
     def fun(self, theta: np.ndarray) -> np.ndarray:
         r = self.residuals_many([theta])[0]
         return np.where(np.isfinite(r), r, 1e6)
@@ -170,20 +175,20 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
     upper = np.r_[np.full(len(names), 1e3), np.full(len(nuisance), 0.01)]
     longest = max(log.duration for log in logs)
     horizons = [longest] if exp.name == "rotors" else [
-        *[h for h in (4.0, 8.0, 16.0, 32.0) if h < longest], longest]
+        *[h for h in (5.0, 15.0) if h < longest], longest]
     nfev = 0
     for h in horizons:
         problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in logs]
         sol = least_squares(problem.fun, theta, jac=problem.jac, bounds=(lower, upper),
                             x_scale=np.r_[np.ones(len(names)), np.full(len(nuisance), 1e-3)],
-                            method="trf", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=60)
+                            method="trf", xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=40)
         theta, nfev = sol.x, nfev + sol.nfev
     jac = problem.jac(theta)
     resid = problem.fun(theta)
     n_res, n_par = resid.size, theta.size
     s2 = float(resid @ resid / max(1, n_res - n_par))
     jtj = jac.T @ jac
-    cov_theta = s2 * np.linalg.pinv(jtj)
+    cov_theta = s2 * correlation_inflation(resid, problem.segments()) * np.linalg.pinv(jtj)
     k = len(names)
     scale = problem.scale
     cov = cov_theta[:k, :k] * np.outer(scale, scale)
@@ -194,6 +199,28 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
     return StageFit(exp.name, list(names), scale.copy(), theta[:k] * scale, cov,
                     {f"{logs[i].path}:{n}": float(theta[k + j]) for j, (i, n) in
                      enumerate(nuisance)}, condition, n_res, s2, nfev)
+
+
+def correlation_inflation(resid: np.ndarray, lengths: list[int], max_lag: int = 5000) -> float:
+    """Variance inflation 1 + 2 sum_k rho_k of correlated residuals (rho_k their
+    autocorrelation, summed up to its first non-positive lag), averaged over the pieces.
+
+    Quantized encoders on a slowly moving beam give residuals that stay put for many
+    samples: treating them as white would make the intervals far too narrow.
+    """
+    factors, weights, at = [], [], 0
+    for n in lengths:
+        r = resid[at:at + n] - resid[at:at + n].mean()
+        at += n
+        spec = np.fft.rfft(r, 2 * n)
+        acf = np.fft.irfft(spec * np.conj(spec))[: min(n, max_lag)]
+        if acf[0] <= 0:
+            continue
+        rho = acf[1:] / acf[0]
+        stop = np.argmax(rho <= 0) if np.any(rho <= 0) else rho.size
+        factors.append(1.0 + 2.0 * float(rho[:stop].sum()))
+        weights.append(float(acf[0]))
+    return float(np.average(factors, weights=weights)) if factors else 1.0
 
 
 def determined(logs: list[Log], base: Parameters, held: dict[str, float],

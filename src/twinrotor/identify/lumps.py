@@ -122,9 +122,11 @@ def apply_lumps(base: Parameters, values: dict[str, float]) -> Parameters:
     target = lumps_of(base) | {k: float(v) for k, v in values.items()}
     b = base
     new: dict[str, float] = {}
-    for rotor, k_t, R, I, k_u, k_v, f_v in (("m", "k_tm", "R_m", "I_m", "k_um", "k_vm", "f_vm"),
-                                           ("t", "k_tt", "R_t", "I_t", "k_ut", "k_vt", "f_vt")):
-        kt, r, inertia = getattr(b, k_t), getattr(b, R), getattr(b, I)
+    for rotor, k_t, res, ine, k_u, k_v, f_v in (
+        ("m", "k_tm", "R_m", "I_m", "k_um", "k_vm", "f_vm"),
+        ("t", "k_tt", "R_t", "I_t", "k_ut", "k_vt", "f_vt"),
+    ):
+        kt, r, inertia = getattr(b, k_t), getattr(b, res), getattr(b, ine)
         new[k_u] = target[f"n_{rotor}"] * inertia * r / kt
         scale = target[f"a_{rotor}"] / b.derived[f"a_{rotor}"]
         new[k_v] = getattr(b, k_v) * scale

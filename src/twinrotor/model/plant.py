@@ -126,7 +126,7 @@ def plant_rhs_locked(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: floa
     stops), and still meets its own stops. The rotors (Eq. 9) are unaffected.
     """
     psi, phi, dpsi, dphi = x[0], x[1], x[2], x[3]
-    r_psi, r_phi, m11, m12, m22, dw_m, dw_t = _eq45_terms(x, u_m, u_t, p, tau_psi, tau_phi)
+    r_psi, r_phi, m11, _, m22, dw_m, dw_t = _eq45_terms(x, u_m, u_t, p, tau_psi, tau_phi)
     out[0] = 0.0
     out[1] = 0.0
     out[2] = 0.0

@@ -12,7 +12,8 @@ Timing of period k, from t_k = k dt to t_{k+1}:
    sensors report of the true state x(t_k): Gaussian noise on psi, phi and both rotor
    speeds, then encoder quantization of psi and phi (round to the nearest count);
 2. the controller maps (t_k, measured state, reference) to a raw command;
-3. ``actuate_and_advance`` (or ``held_command`` then ``record_and_advance``): the command enters a delay line of ``delay_steps`` periods
+3. ``actuate_and_advance`` (or ``held_command`` then ``record_and_advance``): the
+   command enters a delay line of ``delay_steps`` periods
    (0 V before the first one comes out), is saturated at +-u_max, the record row of
    sample k is written (true state, reference, diagnostics, applied voltage), a random
    disturbance torque is drawn if asked for, and the plant makes ``substeps`` classic
@@ -49,15 +50,15 @@ from twinrotor.simulation.layout import (
     COL_U_T,
     DIVERGENCE_LIMIT,
     N_SIGNALS,
+    OPT_LOCK,
     OPT_NOISE_OMEGA,
     OPT_NOISE_PHI,
     OPT_NOISE_PSI,
     OPT_QUANT_PHI,
     OPT_QUANT_PSI,
+    OPT_RECORD_MEASURED,
     OPT_TAU_PHI,
     OPT_TAU_PSI,
-    OPT_LOCK,
-    OPT_RECORD_MEASURED,
     OPT_TAU_STD,
     STATUS_DIVERGED,
     STATUS_OK,

@@ -1,0 +1,74 @@
+"""``twinrotor experiment`` and ``twinrotor identify`` (registered in ``twinrotor.cli``)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["add_experiment_parser", "add_identify_parser"]
+
+
+def add_experiment_parser(sub) -> None:
+    p = sub.add_parser("experiment", help="write an identification experiment (program + config)",
+                       description="Write DIR/program.csv and DIR/run.toml; record the log with "
+                       "'twinrotor simulate --config DIR/run.toml --out LOG' or on a rig.")
+    p.add_argument("name", nargs="?", help="experiment name (see --list)")
+    p.add_argument("--out", type=Path, help="output folder")
+    p.add_argument("--list", action="store_true", help="list the experiments")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.set_defaults(handler=_experiment)
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from twinrotor.identify.experiments import EXPERIMENTS, write_experiment
+    from twinrotor.output import atomic_folder
+
+    if args.list:
+        for e in EXPERIMENTS.values():
+            print(f"{e.name:13} lock = {e.lock!r:7} {e.duration:g} s: {e.excites}.\n"
+                  f"{'':13} determines {', '.join(e.lumps)}")
+        return 0
+    if args.name is None or args.out is None:
+        raise ValueError("give an experiment NAME and --out DIR (or --list)")
+    if args.name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {args.name!r} (known: {', '.join(EXPERIMENTS)})")
+    with atomic_folder(args.out, overwrite=args.overwrite) as tmp:
+        write_experiment(args.name, tmp)
+    print(f"experiment {args.name!r} written to {args.out}/ (program.csv, run.toml)")
+    return 0
+
+
+def add_identify_parser(sub) -> None:
+    p = sub.add_parser("identify", help="fit the model's lumped coefficients to rig logs",
+                       description="Staged simulation-error fit of the lumped coefficients; "
+                       "writes identified.toml, summary.txt, tables and figures.")
+    p.add_argument("--data", nargs="+", required=True, type=Path, metavar="LOG",
+                   help="trajectory files (CSV or Parquet) of the experiments")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--base", type=Path, help="TOML with [model] preset/parameters to start from")
+    p.add_argument("--free", help="comma-separated lumped coefficients to fit (default: all "
+                   "the logs determine)")
+    p.add_argument("--validate", nargs="+", type=Path, default=[], metavar="LOG",
+                   help="logs only scored, not fitted")
+    p.add_argument("--experiment", help="experiment of logs without a config.toml beside them")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.set_defaults(handler=_identify)
+
+
+def _identify(args: argparse.Namespace) -> int:
+    from twinrotor.identify.core import identify
+    from twinrotor.identify.report import write_report
+    from twinrotor.output import atomic_folder, check_out_folder
+    from twinrotor.parameters import Parameters
+
+    check_out_folder(args.out, overwrite=args.overwrite)
+    base = Parameters.from_toml(args.base) if args.base else None
+    free = None if args.free is None else [n.strip() for n in args.free.split(",") if n.strip()]
+    result = identify(args.data, base=base, free=free, validate=args.validate,
+                      experiment=args.experiment)
+    with atomic_folder(args.out, overwrite=True) as tmp:
+        write_report(result, tmp, plots=not args.no_plots)
+    print(result.summary(), end="")
+    print(f"files written to {args.out}/")
+    return 0

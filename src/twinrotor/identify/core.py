@@ -1,0 +1,190 @@
+"""``identify``: the staged fit over a set of logs, as an :class:`IdentificationResult`.
+
+Stages run in the order of ``EXPERIMENTS`` (rotors, pitch-swing, pitch-thrust, yaw):
+each fits the lumped coefficients its experiment determines (``lumps.LUMPS``), with
+everything else held at the base set or at an earlier stage's estimate. A coefficient
+no given log determines is held and named in ``warnings``; asking for it with ``free``
+is an error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from twinrotor.identify.data import Log, read_log
+from twinrotor.identify.experiments import EXPERIMENTS
+from twinrotor.identify.fit import (
+    CHANNEL_COLUMN,
+    Z95,
+    StageFit,
+    _initial_state,
+    determined,
+    fit_experiment,
+    simulate_log,
+)
+from twinrotor.identify.lumps import LUMPS, apply_lumps, lumps_of
+from twinrotor.parameters import Parameters
+
+__all__ = ["IdentificationResult", "fit_quality", "identify"]
+
+
+@dataclass
+class IdentificationResult:
+    """Identified parameters (``params``, an ordinary Table 1-5 set), the lumps, the
+    per-coefficient ``table``, per-stage fits, fit quality and warnings."""
+
+    params: Parameters
+    base: Parameters
+    lumps: dict[str, float]
+    stages: list[StageFit]
+    quality: list[dict]
+    warnings: list[str] = field(default_factory=list)
+    logs: list[Log] = field(default_factory=list, repr=False)
+    validation: list[Log] = field(default_factory=list, repr=False)
+
+    @property
+    def table(self):  # -> pandas.DataFrame
+        """One row per lumped coefficient: initial, estimate, 95 % interval, change."""
+        import pandas as pd
+
+        base = lumps_of(self.base)
+        rows = []
+        fitted = {n: (s, i) for s in self.stages for i, n in enumerate(s.names)}
+        for name, lump in LUMPS.items():
+            row = {"name": name, "formula": lump.formula, "unit": lump.unit,
+                   "experiment": lump.experiment, "initial": base[name],
+                   "estimate": self.lumps[name]}
+            if name in fitted:
+                stage, i = fitted[name]
+                half = Z95 * stage.std[i]
+                row |= {"ci_low": row["estimate"] - half, "ci_high": row["estimate"] + half,
+                        "status": "fitted"}
+            else:
+                row |= {"ci_low": np.nan, "ci_high": np.nan, "status": "held"}
+            row["rel_change"] = row["estimate"] / row["initial"] - 1.0
+            rows.append(row)
+        return pd.DataFrame(rows).set_index("name")
+
+    def correlation(self):  # -> pandas.DataFrame
+        """Correlation matrix of the fitted lumps (stages are fitted apart: zero between)."""
+        import pandas as pd
+
+        names = [n for s in self.stages for n in s.names]
+        corr = np.zeros((len(names), len(names)))
+        at = 0
+        for s in self.stages:
+            k = len(s.names)
+            corr[at:at + k, at:at + k] = s.correlation
+            at += k
+        return pd.DataFrame(corr, index=names, columns=names)
+
+    def to_toml(self) -> str:
+        """``[model.parameters]`` and ``[controller.parameters]`` of the identified set,
+        as overrides of the ``paper`` preset."""
+        import tomli_w
+
+        from twinrotor.config import _as_preset_and_overrides
+
+        preset, overrides = _as_preset_and_overrides(self.params, "paper")
+        header = ("# twinrotor identify: the identified rig. Use as [model] (the plant) or\n"
+                  "# [controller] (the controller's model) of a simulate config.\n")
+        return header + tomli_w.dumps({
+            "model": {"preset": preset, "parameters": overrides},
+            "controller": {"preset": preset, "parameters": overrides},
+        })
+
+    def summary(self) -> str:
+        from twinrotor.identify.report import summary_text
+
+        return summary_text(self)
+
+    def plot(self, folder: str | Path, formats: tuple[str, ...] = ("png",)) -> list[Path]:
+        """Measured against simulated signals and the residuals, one figure per log."""
+        from twinrotor.identify.report import plot_fits
+
+        return plot_fits(self, Path(folder), formats)
+
+
+def _as_logs(items: Sequence, experiment: str | None) -> list[Log]:
+    return [x if isinstance(x, Log) else read_log(x, experiment) for x in items]
+
+
+def fit_quality(params: Parameters, log: Log, role: str) -> tuple[dict, np.ndarray]:
+    """NRMSE and VAF per channel of ``log`` simulated with ``params``; and the record."""
+    x0 = _initial_state(log, {})
+    rec = simulate_log(log, params.to_vector()[None, :], x0[None, :])[0]
+    row: dict = {"log": log.path, "experiment": log.experiment.name, "role": role}
+    for c in log.experiment.channels:
+        y, yhat = log.data[c], rec[:, CHANNEL_COLUMN[c]]
+        e = y - yhat
+        row[f"{c}_nrmse"] = float(np.linalg.norm(e) / np.linalg.norm(y - y.mean()))
+        row[f"{c}_vaf"] = float(100.0 * (1.0 - np.var(e) / np.var(y)))
+    return row, rec
+
+
+def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None,
+             free: Sequence[str] | None = None, validate: Sequence[str | Path | Log] = (),
+             experiment: str | None = None) -> IdentificationResult:
+    """Fit the lumped coefficients of the model to the logs ``data`` (see module doc).
+
+    ``base`` is the starting parameter set (default: the ``paper`` preset); ``free``
+    restricts the fit to these lumps (names of ``lumps.LUMPS``); ``validate`` logs are
+    only scored; ``experiment`` names the experiment of logs without a config.toml.
+    """
+    base = Parameters() if base is None else base
+    if free is not None:
+        unknown = [n for n in free if n not in LUMPS]
+        if unknown:
+            raise ValueError(f"unknown coefficient {unknown[0]!r} in --free "
+                             f"(known: {', '.join(LUMPS)})")
+    logs = _as_logs(data, experiment)
+    checks = _as_logs(validate, experiment)
+    if not logs:
+        raise ValueError("no logs to identify from")
+    present = {log.experiment.name for log in logs}
+    if free is not None:
+        for n in free:
+            if LUMPS[n].experiment not in present:
+                raise ValueError(f"--free {n}: no given log determines it (it needs the "
+                                 f"{LUMPS[n].experiment!r} experiment)")
+    current = lumps_of(base)
+    warnings: list[str] = []
+    stages: list[StageFit] = []
+    for name, exp in EXPERIMENTS.items():
+        group = [log for log in logs if log.experiment.name == name]
+        if not group:
+            continue
+        names = [n for n in exp.lumps if free is None or n in free]
+        if not names:
+            continue
+        ok = determined(group, base, current, names)
+        missing = [n for n in names if n not in ok]
+        if missing and free is not None:
+            raise ValueError(f"--free {missing[0]}: the {name!r} logs do not excite it "
+                             "(its Jacobian column is zero)")
+        if missing:
+            warnings.append(f"{name}: the logs do not determine {', '.join(missing)}; "
+                            "held at the base value")
+        if not ok:
+            continue
+        fit = fit_experiment(group, base, current, ok)
+        stages.append(fit)
+        for i, n in enumerate(fit.names):
+            current[n] = float(fit.estimate[i])
+            if fit.std[i] > 0.25 * abs(fit.estimate[i]):
+                warnings.append(f"{name}: {n} is poorly determined "
+                                f"(std {fit.std[i] / abs(fit.estimate[i]):.0%} of its value)")
+    not_present = [n for n, lump in LUMPS.items() if lump.experiment not in present]
+    if not_present:
+        exps = sorted({LUMPS[n].experiment for n in not_present},
+                      key=list(EXPERIMENTS).index)
+        warnings.append(f"no {', '.join(exps)} log: {', '.join(not_present)} held at the "
+                        "base value")
+    params = apply_lumps(base, current)
+    quality = [fit_quality(params, log, "fit")[0] for log in logs]
+    quality += [fit_quality(params, log, "validate")[0] for log in checks]
+    return IdentificationResult(params, base, current, stages, quality, warnings, logs, checks)
