@@ -85,6 +85,7 @@ def recovered(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_recovery_of_every_lump_within_3_percent_rotors_within_1(recovered):
     for truth, result in recovered:
         for name, lump in LUMPS.items():
@@ -93,6 +94,7 @@ def test_recovery_of_every_lump_within_3_percent_rotors_within_1(recovered):
         assert result.table.loc["n_m", "status"] == "fitted"
 
 
+@pytest.mark.slow
 def test_identified_set_reproduces_the_rig(recovered):
     _, result = recovered[0]
     got = lumps_of(result.params)

@@ -40,6 +40,7 @@ __all__ = ["StageFit", "fit_experiment", "noise_level", "simulate_log"]
 CHANNEL_COLUMN = {"psi": L.COL_STATE, "phi": L.COL_STATE + 1,
                   "omega_m": L.COL_STATE + 4, "omega_t": L.COL_STATE + 5}
 Z95 = 1.959963984540054
+VERBOSE = 0
 
 
 @dataclass
@@ -181,7 +182,8 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
         problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in logs]
         sol = least_squares(problem.fun, theta, jac=problem.jac, bounds=(lower, upper),
                             x_scale=np.r_[np.ones(len(names)), np.full(len(nuisance), 1e-3)],
-                            method="trf", xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=40)
+                            method="trf", xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=40,
+                            verbose=VERBOSE)
         theta, nfev = sol.x, nfev + sol.nfev
     jac = problem.jac(theta)
     resid = problem.fun(theta)
