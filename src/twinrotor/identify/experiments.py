@@ -72,10 +72,10 @@ def _pitch_swing() -> np.ndarray:
 
 def _pitch_thrust() -> np.ndarray:
     rng = np.random.default_rng(1202)
-    m = _staircase(0.5, [0.8, 1.2, 1.5, 1.0, 0.4, -0.4, -0.7, 0.0], 3.0)
+    m = _staircase(0.5, [0.8, 1.2, 1.4, 1.0, 0.6, 0.2, -0.2, 0.0], 3.0)
     pm = _levels(rng, 24.5, 60.0, 1.0, (0.5, 2.5))
-    pm = (pm[0], np.clip(pm[1] + 0.4, -0.7, 1.4))
-    pt = _levels(rng, 12.5, 60.0, 2.0, (0.3, 1.5))
+    pm = (pm[0], np.clip(pm[1] + 0.5, -0.2, 1.3))
+    pt = _levels(rng, 12.5, 60.0, 0.8, (0.3, 1.5))
     return _merge(60.0, (np.r_[m[0], pm[0]], np.r_[m[1], pm[1]]),
                   (np.r_[0.0, pt[0]], np.r_[0.0, pt[1]]))
 
