@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from twinrotor import Parameters
-from twinrotor.app.gains import GAIN_TABLE, controller_fields
+from twinrotor.app.gains import GAIN_TABLE, controller_fields, feedback_controllers
 from twinrotor.app.runs import METRIC_ROWS, Settings, config_tables, minmax_decimate
 from twinrotor.config import from_dict
 from twinrotor.control.designs import CONTROLLERS, CascadeController
@@ -44,7 +44,9 @@ CHROMIUM_ARGS = [
 # -- pure parts (no browser) ---------------------------------------------------------------
 def test_controller_fields_give_each_designs_own_table():
     """Every registered design's fields, at their defaults, are the design's to_table()."""
-    for kind, design in CONTROLLERS.items():
+    assert set(feedback_controllers()) == set(CONTROLLERS) - {"program"}
+    for kind in feedback_controllers():
+        design = CONTROLLERS[kind]
         table = {"kind": kind}
         for f in controller_fields(kind):
             if f.kind == "scalar":

@@ -41,9 +41,11 @@ def test_no_subcommand_module_imports_the_package_or_a_sibling_command():
 def test_each_command_registers_through_add_parser():
     assert [f.__module__ for f in cli.COMMANDS] == [
         "twinrotor.cli.simulate", "twinrotor.cli.compare", "twinrotor.cli.montecarlo",
-        "twinrotor.rig.cli", "twinrotor.rig.cli", "twinrotor.app.cli"]
+        "twinrotor.identify.cli", "twinrotor.identify.cli", "twinrotor.rig.cli",
+        "twinrotor.rig.cli", "twinrotor.app.cli"]
     parser = cli.build_parser()
-    assert {"simulate", "compare", "montecarlo", "twin", "run", "app"} <= set(parser._subparsers._group_actions[0]
+    assert {"simulate", "compare", "montecarlo", "experiment", "identify", "twin", "run",
+            "app"} <= set(parser._subparsers._group_actions[0]
                                                         .choices)
 
 
@@ -61,4 +63,4 @@ def test_python_dash_m_twinrotor_is_the_cli():
     proc = subprocess.run([sys.executable, "-m", "twinrotor", "--help"], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0
-    assert "{simulate,compare,montecarlo,twin,run,app}" in proc.stdout
+    assert "simulate,compare,montecarlo,experiment,identify,twin,run,app" in proc.stdout

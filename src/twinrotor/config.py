@@ -35,6 +35,7 @@ from twinrotor.config_tables import (
     EstimatorTable,
     InitialTable,
     ModelTable,
+    OutputTable,
     PaperTable,
     RigTable,
     SensorsTable,
@@ -42,7 +43,9 @@ from twinrotor.config_tables import (
     keys_of,
 )
 from twinrotor.control.base import ControllerDesign
-from twinrotor.control.designs import CONTROLLERS, CascadeController
+from twinrotor.control.designs import CONTROLLERS, CascadeController, ProgramController
+from twinrotor.control.program import read_program
+from twinrotor.model.plant import LOCKS
 from twinrotor.parameters import ParameterError, Parameters, get_preset
 from twinrotor.references import PaperReference, Reference
 from twinrotor.simulation import layout as L
@@ -88,6 +91,8 @@ class SimulationOptions:
     estimator_cutoff: float = 7.0  # Hz, low-pass cutoff of the derivative estimator
     estimator_accel_std: float = 1.0  # rad/s^2, Kalman acceleration noise
     estimator_use_gamma: bool = False  # Kalman prediction driven by the controller's gamma
+    lock: str = "none"  # axes pinned ([model] lock): "none" | "psi" | "phi" | "both"
+    record: str = "true"  # [output] record: "true" state or "measured" signals
 
     def __post_init__(self) -> None:
         if self.estimator not in L.ESTIMATORS:
@@ -129,6 +134,8 @@ class SimulationOptions:
         v[L.OPT_EST_ACCEL_STD] = self.estimator_accel_std
         v[L.OPT_EST_MEAS_PSI], v[L.OPT_EST_MEAS_PHI] = self.measurement_std
         v[L.OPT_EST_GAMMA] = float(self.estimator_use_gamma)
+        v[L.OPT_LOCK] = LOCKS[self.lock]
+        v[L.OPT_RECORD_MEASURED] = 1.0 if self.record == "measured" else 0.0
         return v
 
 
@@ -161,7 +168,8 @@ class SimulationConfig:
         preset, overrides = _as_preset_and_overrides(self.params, self.preset)
         o = self.options
         out: dict[str, Any] = {
-            "model": ModelTable(preset=preset, parameters=overrides),
+            "model": ModelTable(preset=preset, parameters=overrides, lock=o.lock),
+            "output": OutputTable(record=o.record),
             "initial": InitialTable(*self.initial_state),
             "actuators": ActuatorsTable(delay=o.delay_steps * self.dt),
             "estimator": EstimatorTable(kind=o.estimator, cutoff=o.estimator_cutoff,
@@ -192,6 +200,10 @@ class SimulationConfig:
             raise ConfigError(f"cannot replace {', '.join(changes)}: not a configuration key")
         controller = self.controller
         params = _plant(tables["model"])
+        if isinstance(controller, ProgramController):
+            sim = tables["simulation"]
+            controller = _program({"file": controller.file}, controller.params, sim.dt,
+                                  sim.duration, None)
         if controller.params == self.params and params != self.params:
             controller = dataclasses.replace(controller, params=params)
         return _build(tables, controller, self.reference_table, self.reference)
@@ -211,7 +223,7 @@ class SimulationConfig:
         data["controller"] = _plain(controller)
         data["reference"] = _plain(_reference_dict(self.reference_table, self.reference))
         order = ("model", "simulation", "initial", "controller", "reference", "sensors",
-                 "actuators", "disturbance", "estimator", "rig")
+                 "actuators", "disturbance", "estimator", "output", "rig")
         return {name: data[name] for name in order}
 
     def to_toml(self) -> str:
@@ -285,7 +297,7 @@ def load_config(path: str | Path) -> SimulationConfig:
     path = Path(path)
     data = read_toml(path)
     try:
-        return from_dict(data)
+        return from_dict(data, base_dir=path.parent)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
 
@@ -344,8 +356,9 @@ def validate_table(table: str, cls: type, data: Any) -> Any:
     return obj
 
 
-def from_dict(data: dict[str, Any]) -> SimulationConfig:
-    """Validate nested tables (as read from TOML) into a SimulationConfig."""
+def from_dict(data: dict[str, Any], base_dir: Path | None = None) -> SimulationConfig:
+    """Validate nested tables (as read from TOML) into a SimulationConfig; relative file
+    names (a program's ``file``) are taken from ``base_dir`` (default: the working folder)."""
     if not isinstance(data, dict):
         raise ConfigError(f"configuration must be a table, got {type(data).__name__}")
     for name in data:
@@ -354,7 +367,12 @@ def from_dict(data: dict[str, Any]) -> SimulationConfig:
             raise ConfigError(f"unknown table [{name}] (known: {known})")
     tables = {name: validate_table(name, cls, data.get(name, {})) for name, cls in TABLES.items()}
     plant = _plant(tables["model"])
-    controller = _controller(data.get("controller", {}), plant)
+    table = data.get("controller", {})
+    if isinstance(table, dict) and table.get("kind") == ProgramController.name:
+        sim = tables["simulation"]
+        controller = _program(table, plant, sim.dt, sim.duration, base_dir)
+    else:
+        controller = _controller(table, plant)
     reference_table = _reference(data.get("reference", {}))
     return _build(tables, controller, reference_table, _to_reference(reference_table))
 
@@ -385,6 +403,11 @@ def _build(tables: dict[str, Any], controller: ControllerDesign, reference_table
             raise ConfigError(
                 f"[initial] {axis} = {value!r} rad is outside the stops [{low}, {high}]"
             )
+    lock = tables["model"].lock
+    for axis, name in enumerate(("psi", "phi")):
+        if lock in (name, "both") and x0[2 + axis] != 0.0:
+            raise ConfigError(f"[initial] d{name} = {x0[2 + axis]!r} rad/s but [model] lock = "
+                              f"{lock!r} pins {name}: a locked axis starts at rest")
     delay = tables["actuators"].delay
     delay_steps = round(delay / sim.dt)
     if abs(delay_steps * sim.dt - delay) > 1e-9:
@@ -399,7 +422,8 @@ def _build(tables: dict[str, Any], controller: ControllerDesign, reference_table
     use_gamma = est.use_gamma if est.use_gamma is not None else controller.name in GAMMA_KINDS
     options = SimulationOptions(
         delay_steps=delay_steps, estimator=est.kind, estimator_cutoff=est.cutoff,
-        estimator_accel_std=est.accel_std, estimator_use_gamma=use_gamma,
+        estimator_accel_std=est.accel_std, estimator_use_gamma=use_gamma, lock=lock,
+        record=tables["output"].record,
         **{k: v for k, v in values.items() if k in _OPTION_KEYS},
     )
     return SimulationConfig(
@@ -438,6 +462,21 @@ def _controller(table: Any, plant: Parameters) -> ControllerDesign:
         raise
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"[controller]: {exc}") from None
+
+
+def _program(table: dict[str, Any], plant: Parameters, dt: float, duration: float,
+             base_dir: Path | None) -> ProgramController:
+    """``[controller] kind = "program"``: the schedule of ``file`` on the controller grid."""
+    keys = validate_table("controller", ProgramController,
+                          {k: v for k, v in table.items() if k != "kind"})
+    if not keys.file:
+        raise ConfigError("[controller] kind = 'program' needs file = \"program.csv\"")
+    path = Path(keys.file) if base_dir is None else Path(base_dir) / keys.file
+    try:
+        schedule = read_program(path, dt, duration)
+    except ValueError as exc:
+        raise ConfigError(f"[controller] {exc}") from None
+    return ProgramController(params=plant, file=str(path.resolve()), schedule=schedule)
 
 
 def _reference(table: Any) -> Any:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import typing
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
@@ -51,6 +52,9 @@ class ModelTable:
     parameters: Annotated[dict[str, float], key(
         "plant parameters overriding the preset, by the names of twinrotor.Parameters "
         "(a table [model.parameters])")] = field(default_factory=dict)
+    lock: Annotated[Literal["none", "psi", "phi", "both"], key(
+        "axes pinned, as on a rig held by hand or a clamp; a locked axis starts at "
+        "rest")] = "none"
 
 
 @dataclass(frozen=True)
@@ -126,6 +130,15 @@ class EstimatorTable:
 
 
 @dataclass(frozen=True)
+class OutputTable:
+    """``[output]``: what the trajectory file holds."""
+
+    record: Annotated[Literal["true", "measured"], key(
+        "'true': the true state; 'measured': what the sensors reported (noise and encoder "
+        "counts included) and no rate columns, the log a rig writes")] = "true"
+
+
+@dataclass(frozen=True)
 class RigTable:
     """``[rig]``: the runner's safety layer and the twin's watchdog (``twinrotor run``,
     ``twinrotor twin``; a simulation ignores it)."""
@@ -177,6 +190,7 @@ TABLES: dict[str, type] = {
     "actuators": ActuatorsTable,
     "disturbance": DisturbanceTable,
     "estimator": EstimatorTable,
+    "output": OutputTable,
     "rig": RigTable,
 }
 #: the ``[reference]`` table by ``kind``
@@ -194,16 +208,23 @@ CONTROLLER_MODEL_KEYS = ("preset", "parameters")
 
 def keys_of(table: type) -> list[dataclasses.Field]:
     """The keys of a declared table (its init fields; a design's ``params`` is not one)."""
-    return [f for f in dataclasses.fields(table) if f.init and f.name != "params"]
+    return [f for f in dataclasses.fields(table)
+            if f.init and f.name != "params" and f.metadata.get("key", True)]
 
 
 # -- derived: JSON Schema and the README's key table ---------------------------------------
 def key_properties(table: type) -> dict[str, Any]:
     """The JSON Schema of each key of a declared table (type, bounds, description, unit)."""
-    schema = msgspec.json.schema(table)
-    body = schema["$defs"][table.__name__] if "$defs" in schema else schema
-    props = {k: v for k, v in body.get("properties", {}).items()
-             if k in {f.name for f in keys_of(table)}}
+    hints = typing.get_type_hints(table, include_extras=True)
+    props = {}
+    for f in keys_of(table):
+        schema = msgspec.json.schema(hints[f.name])
+        schema.pop("$defs", None)
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+        if default is not None:
+            schema["default"] = list(default) if isinstance(default, tuple) else default
+        props[f.name] = schema
     return props
 
 

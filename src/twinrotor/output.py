@@ -18,10 +18,18 @@ from twinrotor.folders import atomic_folder, check_out_folder
 from twinrotor.simulation.layout import SIGNALS
 from twinrotor.simulation.run import Result
 
-__all__ = ["atomic_folder", "check_out_folder", "write_result"]
+__all__ = ["atomic_folder", "check_out_folder", "trajectory_columns", "write_result"]
 
 
 BLOCK_ROWS = 1 << 16  # rows per Parquet row group and per CSV block
+
+
+def trajectory_columns(cfg) -> tuple[str, ...]:
+    """The columns of a trajectory file: every signal, but no rates when the state
+    columns hold measured signals (``[output] record = "measured"``)."""
+    if cfg.options.record == "measured":
+        return tuple(name for name in SIGNALS if name not in ("dpsi", "dphi"))
+    return SIGNALS
 
 
 def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("csv", "parquet"),
@@ -38,19 +46,20 @@ def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("c
     folder = Path(folder)
     written = []
     record = result.record
+    names = trajectory_columns(result.config)
     if "csv" in formats:
         written.append(folder / "trajectory.csv")
         with written[-1].open("wb") as fh:  # plain header, then the values as pyarrow writes them
-            fh.write((",".join(SIGNALS) + "\n").encode())
+            fh.write((",".join(names) + "\n").encode())
             step = BLOCK_ROWS * csv_every
             for lo in range(0, record.shape[0], step):
-                _write_csv_block(record[lo:lo + step:csv_every], fh)
+                _write_csv_block(record[lo:lo + step:csv_every], names, fh)
     if "parquet" in formats:
         written.append(folder / "trajectory.parquet")
         writer = None
         try:
             for lo in range(0, max(1, record.shape[0]), BLOCK_ROWS):
-                table = _table(record[lo:lo + BLOCK_ROWS])
+                table = _table(record[lo:lo + BLOCK_ROWS], names)
                 if writer is None:
                     writer = pyarrow.parquet.ParquetWriter(written[-1], table.schema)
                 writer.write_table(table)
@@ -74,13 +83,14 @@ def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("c
     return written
 
 
-def _table(block):
+def _table(block, names: tuple[str, ...]):
     import pyarrow as pa
 
-    return pa.table({name: block[:, i] for i, name in enumerate(SIGNALS)})
+    return pa.table({name: block[:, SIGNALS.index(name)] for name in names})
 
 
-def _write_csv_block(block, fh) -> None:
+def _write_csv_block(block, names: tuple[str, ...], fh) -> None:
     import pyarrow.csv
 
-    pyarrow.csv.write_csv(_table(block), fh, pyarrow.csv.WriteOptions(include_header=False))
+    pyarrow.csv.write_csv(_table(block, names), fh,
+                          pyarrow.csv.WriteOptions(include_header=False))

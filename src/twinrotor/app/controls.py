@@ -15,9 +15,8 @@ from typing import ClassVar
 
 import panel as pn
 
-from twinrotor.app.gains import controller_fields
+from twinrotor.app.gains import controller_fields, feedback_controllers
 from twinrotor.app.runs import INDIVIDUAL_PARAMETERS, Settings
-from twinrotor.control.designs import CONTROLLERS
 
 __all__ = ["Controls", "NumberField"]
 
@@ -97,7 +96,7 @@ class Controls:
     def __init__(self, on_change: Callable[[], None]) -> None:
         self._on_change = on_change
         self.kind = pn.widgets.Select(
-            label="Controller", options=list(CONTROLLERS), value="cascade",
+            label="Controller", options=feedback_controllers(), value="cascade",
             css_classes=["select-controller"],
         )  # fmt: skip
         self.kind.param.watch(lambda _: self._rebuild_gains(), "value")

@@ -16,7 +16,14 @@ from typing import Any
 from twinrotor.config_tables import key_properties
 from twinrotor.control.designs import CONTROLLERS
 
-__all__ = ["GAIN_TABLE", "Field", "GainSpec", "controller_fields", "fallback_spec"]
+__all__ = ["GAIN_TABLE", "Field", "GainSpec", "controller_fields", "fallback_spec",
+           "feedback_controllers"]
+
+
+def feedback_controllers() -> list[str]:
+    """The controllers a student can tune: every registered design but the open-loop
+    voltage ``program`` (identification experiments), which has no gains."""
+    return [name for name in CONTROLLERS if name != "program"]
 
 
 @dataclass(frozen=True)

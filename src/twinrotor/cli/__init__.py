@@ -1,4 +1,5 @@
-"""Command line: ``twinrotor simulate | compare | montecarlo | twin | run | app``.
+"""Command line: ``twinrotor simulate | compare | montecarlo | experiment | identify | twin |
+run | app``.
 
 Thin by design: parse, call the library, write files, print a summary.
 
@@ -18,6 +19,7 @@ from twinrotor import __version__
 from twinrotor.app import cli as app
 from twinrotor.cli import compare, montecarlo, simulate
 from twinrotor.cli._common import USER_ERRORS, Parser
+from twinrotor.identify import cli as identify
 from twinrotor.rig import cli as rig
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -26,6 +28,8 @@ COMMANDS: list[Callable[[argparse._SubParsersAction], object]] = [
     simulate.add_parser,
     compare.add_parser,
     montecarlo.add_parser,
+    identify.add_experiment_parser,
+    identify.add_identify_parser,
     rig.add_twin_parser,
     rig.add_run_parser,
     app.add_parser,

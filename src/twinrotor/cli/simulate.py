@@ -31,6 +31,9 @@ def add_parser(sub) -> None:
     p.add_argument("--csv-every", type=positive_int, metavar="N",
                    help="keep every N-th of those rows in trajectory.csv (default: one row "
                         "per 10 ms; 1: every row)")
+    p.add_argument("--record", choices=("true", "measured"),
+                   help="state columns: the true state, or what the sensors reported, with no "
+                   "rate columns, as a rig logs it (default: [output] record, else true)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--pdf", action="store_true", help="also write the figures as PDF")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -43,6 +46,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from twinrotor.simulation.run import resolve_config, simulate
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)
+    if args.record is not None:
+        cfg = cfg.replace(record=args.record)
     warning = limits.reference_beyond_stops(cfg)
     if warning:
         print(f"twinrotor: warning: {warning}", file=sys.stderr)

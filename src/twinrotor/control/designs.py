@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Annotated, NamedTuple
 
@@ -284,6 +284,32 @@ class CascadeRobustController(CascadeController):
         return np.array(g, dtype=np.float64)
 
 
+@dataclass(frozen=True)
+class ProgramController(ControllerDesign):
+    """Plays a voltage schedule, no feedback (``control.program``): the identification
+    experiments. ``schedule`` is (n_steps + 1, 2) [u_m, u_t] in V on the controller grid
+    (``control.program.sample_program``); ``file`` is where it was read from."""
+
+    file: Annotated[str, key("voltage program, a CSV file with columns t, u_m, u_t (s, V), "
+                             "relative to the config file; zero-order hold at dt")] = ""
+    schedule: np.ndarray = field(default_factory=lambda: np.zeros((1, 2)), compare=False,
+                                 repr=False, metadata={"key": False})
+    kind = dispatch.PROGRAM
+    name = "program"
+
+    def __post_init__(self) -> None:
+        sched = np.ascontiguousarray(self.schedule, dtype=np.float64)
+        if sched.ndim != 2 or sched.shape[1] != 2 or not np.isfinite(sched).all():
+            raise ValueError("a program's schedule must be finite [u_m, u_t] rows")
+        object.__setattr__(self, "schedule", sched)
+
+    def gains_vector(self) -> np.ndarray:
+        return np.ascontiguousarray(self.schedule.T).ravel()
+
+    def to_table(self) -> dict[str, object]:
+        return {"kind": self.name, "file": self.file}
+
+
 class _Registry(dict):
     """A dict whose missing key names the known ones."""
 
@@ -297,4 +323,5 @@ CONTROLLERS: dict[str, type[ControllerDesign]] = _Registry({
     LqrController.name: LqrController,
     CascadePlusController.name: CascadePlusController,
     CascadeRobustController.name: CascadeRobustController,
+    ProgramController.name: ProgramController,
 })

@@ -16,12 +16,14 @@ from twinrotor.control.cascade_plus import cascade_plus_law
 from twinrotor.control.cascade_robust import STATE_SLOTS, cascade_robust_law
 from twinrotor.control.lqr import lqr_law
 from twinrotor.control.pid import pid_law
+from twinrotor.control.program import program_law
 
 CASCADE = 0
 PID = 1
 LQR = 2
 CASCADE_PLUS = 3
 CASCADE_ROBUST = 4
+PROGRAM = 5
 STATUS_UNKNOWN_KIND = 99
 STATE_SIZE = max(8, STATE_SLOTS)  # length of cstate every kind receives (17: cascade-robust)
 DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
@@ -43,4 +45,6 @@ def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, di
         return cascade_plus_law(x, ref, gains, p, cstate, dt, diag)
     if kind == CASCADE_ROBUST:
         return cascade_robust_law(x, ref, gains, p, cstate, dt, diag)
+    if kind == PROGRAM:
+        return program_law(t, gains, dt, diag)
     return 0.0, 0.0, STATUS_UNKNOWN_KIND

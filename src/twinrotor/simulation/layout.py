@@ -72,7 +72,9 @@ OPT_SETTLE_TIME, OPT_BAND = 10, 11
 # controller's commanded accelerations gamma to the Kalman prediction
 OPT_EST_KIND, OPT_EST_CUTOFF, OPT_EST_ACCEL_STD = 12, 13, 14
 OPT_EST_MEAS_PSI, OPT_EST_MEAS_PHI, OPT_EST_GAMMA = 15, 16, 17
-N_OPTIONS = 18
+OPT_LOCK = 18  # axes pinned: model.plant.LOCK_* ([model] lock)
+OPT_RECORD_MEASURED = 19  # > 0: the record's state columns hold the sensed signals
+N_OPTIONS = 20
 
 ESTIMATORS = ("exact", "derivative", "kalman")  # OPT_EST_KIND = position in this tuple
 EST_EXACT, EST_DERIVATIVE, EST_KALMAN = (ESTIMATORS.index(e) for e in ESTIMATORS)
