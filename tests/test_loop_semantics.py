@@ -17,8 +17,9 @@ import pytest
 import twinrotor as tr
 from twinrotor.control.cascade import cascade_law
 from twinrotor.control.cascade_plus import cascade_plus_law
-from twinrotor.control.designs import CascadePlusController, PidController
+from twinrotor.control.designs import CascadePlusController, LqrController, PidController
 from twinrotor.control.dispatch import DIAG_SIZE, STATE_SIZE
+from twinrotor.control.lqr import lqr_law
 from twinrotor.control.pid import pid_law
 from twinrotor.simulation.run import resolve_config
 from twinrotor.trim import trim
@@ -200,3 +201,19 @@ def test_cascade_plus_feedforward_is_the_difference_of_the_reference_speed():
     n_m = tr.n_matrix(tr.Parameters())
     assert abs(ff[0]) > 100.0  # a real feed-forward, not a rounding residue
     np.testing.assert_allclose(np.subtract(u["on"], u["off"]), ff / np.diag(n_m), rtol=1e-9)
+
+
+# -- LQR: conditional integration ------------------------------------------------------
+def test_lqr_integrates_only_while_neither_voltage_saturates():
+    design = LqrController()
+    gains, p = design.gains_vector(), design.params_vector()
+    x, ref = _hover(0.4)
+    for offset, saturated in ((0.002, False), (0.5, True)):
+        xs = x.copy()
+        xs[0] += offset
+        cstate = np.zeros(STATE_SIZE)
+        u_m, u_t, status = lqr_law(xs, ref, gains, p, cstate, DT, np.empty(DIAG_SIZE))
+        assert status == 0
+        assert (max(abs(u_m), abs(u_t)) >= 2.5) == saturated, (u_m, u_t)
+        expected = 0.0 if saturated else DT * (xs[0] - ref[0])
+        assert cstate[0] == expected and cstate[1] == 0.0
