@@ -63,6 +63,16 @@ def _pair_nonneg(value: object, name: str) -> Pair:
     return seq[0], seq[1]
 
 
+def _check_hurwitz(ki_m: Pair, kd_m: Pair, kp_m: Pair) -> None:
+    """e''' + K_D e'' + K_P e' + K_I e = 0 is Hurwitz iff K_D K_P > K_I (per axis)."""
+    for axis in range(2):
+        if ki_m[axis] >= kd_m[axis] * kp_m[axis]:
+            raise ValueError(
+                f"ki_m[{axis}] = {ki_m[axis]} must be below kd_m * kp_m = "
+                f"{kd_m[axis] * kp_m[axis]:.4g} for a Hurwitz error polynomial"
+            )
+
+
 def _flag(value: object, name: str) -> bool:
     if not isinstance(value, bool | np.bool_):
         raise ValueError(f"{name!r} must be true or false, got {value!r}")
@@ -199,12 +209,7 @@ class CascadePlusController(CascadeController):
         object.__setattr__(
             self, "reaction", (_flag(flags[0], "reaction[0]"), _flag(flags[1], "reaction[1]"))
         )
-        for axis in range(2):
-            if self.ki_m[axis] >= self.kd_m[axis] * self.kp_m[axis]:
-                raise ValueError(
-                    f"ki_m[{axis}] = {self.ki_m[axis]} must be below kd_m * kp_m = "
-                    f"{self.kd_m[axis] * self.kp_m[axis]:.4g} for a Hurwitz error polynomial"
-                )
+        _check_hurwitz(self.ki_m, self.kd_m, self.kp_m)
 
     def gains_vector(self) -> np.ndarray:
         g = [*super().gains_vector(), *self.ki_m, float(self.feedforward),
@@ -269,12 +274,7 @@ class CascadeRobustController(CascadeController):
         for name in ("torque_limit", "rotor_limit", "integral_limit"):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
         object.__setattr__(self, "feedforward", _flag(self.feedforward, "feedforward"))
-        for axis in range(2):
-            if self.ki_m[axis] >= self.kd_m[axis] * self.kp_m[axis]:
-                raise ValueError(
-                    f"ki_m[{axis}] = {self.ki_m[axis]} must be below kd_m * kp_m = "
-                    f"{self.kd_m[axis] * self.kp_m[axis]:.4g} for a Hurwitz error polynomial"
-                )
+        _check_hurwitz(self.ki_m, self.kd_m, self.kp_m)
 
     def gains_vector(self) -> np.ndarray:
         g = [*super().gains_vector(), *self.observer_time, *self.rotor_observer_time,
