@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 from typing import Annotated
 
 import numpy as np
-from numba import njit
 
 from twinrotor._schema import key
+from twinrotor.model.jit import leaf_kernel
 
 __all__ = [
     "MAX_SINES",
@@ -45,7 +45,7 @@ _AXIS = 2 + 3 * MAX_SINES  # offset, count, then (amplitude, frequency, phase) t
 VECTOR_SIZE = 2 * _AXIS
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def _multisine_axis(t: float, v, base: int) -> tuple[float, float, float]:
     q, dq, ddq = v[base], 0.0, 0.0
     for i in range(int(v[base + 1])):
@@ -59,7 +59,7 @@ def _multisine_axis(t: float, v, base: int) -> tuple[float, float, float]:
     return q, dq, ddq
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def _step_axis(t: float, v, base: int) -> tuple[float, float, float]:
     start, end, t0, rise = v[base], v[base + 1], v[base + 2], v[base + 3]
     tau = (t - t0) / rise
@@ -74,7 +74,7 @@ def _step_axis(t: float, v, base: int) -> tuple[float, float, float]:
     return start + span * s, span * ds, span * dds
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def reference_kernel(kind: int, t: float, v, out) -> None:
     """Write [q*, dq*, ddq*] at time t (s) for the packed reference ``v`` into ``out``."""
     if kind == MULTISINE:
@@ -90,7 +90,7 @@ def reference_kernel(kind: int, t: float, v, out) -> None:
 REANCHOR_STEPS = 1024  # exact sin/cos every this many samples, rotations in between
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def reference_on_grid(kind: int, k: int, dt: float, v, phasors, out) -> None:
     """``reference_kernel`` at t = k dt, for k = 0, 1, 2, ... called in order.
 
@@ -111,18 +111,18 @@ def reference_on_grid(kind: int, k: int, dt: float, v, phasors, out) -> None:
         for i in range(int(v[base + 1])):
             a = v[base + 2 + 3 * i]
             w = v[base + 3 + 3 * i]
-            ph = phasors[axis * MAX_SINES + i]
+            j = axis * MAX_SINES + i  # 2-D indexing: a row view would cost a refcount pair
             if anchor:
-                ph[0] = math.sin(w * t + v[base + 4 + 3 * i])
-                ph[1] = math.cos(w * t + v[base + 4 + 3 * i])
-                ph[2] = math.sin(w * dt)
-                ph[3] = math.cos(w * dt)
-            s, c = ph[0], ph[1]
+                phasors[j, 0] = math.sin(w * t + v[base + 4 + 3 * i])
+                phasors[j, 1] = math.cos(w * t + v[base + 4 + 3 * i])
+                phasors[j, 2] = math.sin(w * dt)
+                phasors[j, 3] = math.cos(w * dt)
+            s, c = phasors[j, 0], phasors[j, 1]
             q += a * s
             dq += a * w * c
             ddq -= a * w * w * s
-            ph[0] = s * ph[3] + c * ph[2]
-            ph[1] = c * ph[3] - s * ph[2]
+            phasors[j, 0] = s * phasors[j, 3] + c * phasors[j, 2]
+            phasors[j, 1] = c * phasors[j, 3] - s * phasors[j, 2]
         out[axis], out[2 + axis], out[4 + axis] = q, dq, ddq
 
 

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import gamma_terms
 from twinrotor.model.inverse import (  # noqa: F401 (STATUS_*: the law's status codes)
@@ -29,6 +27,7 @@ from twinrotor.model.inverse import (  # noqa: F401 (STATUS_*: the law's status 
     signed_sqrt,
     solve_rotor_thrusts,
 )
+from twinrotor.model.jit import leaf_kernel
 from twinrotor.model.mechanical import (
     cable_and_reaction_torque,
     coriolis_matrix,
@@ -41,7 +40,7 @@ from twinrotor.model.mechanical import (
 KP_E_M, KP_E_T, KD_M_PSI, KD_M_PHI, KP_M_PSI, KP_M_PHI = range(6)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra: float):
     """M(q) gamma_m + D(q, q_dot) (right side of Eq. 61) and gamma_m (Eq. 62).
 
@@ -67,7 +66,7 @@ def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra:
     return m11 * g_psi + m12 * g_phi + d_psi, m12 * g_psi + m22 * g_phi + d_phi, g_psi, g_phi
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def inner_loop(w_m: float, w_t: float, w_m_ref: float, w_t_ref: float, gains, p,
                ff_m: float, ff_t: float):
     """u = N^-1 [gamma_e - Gamma(omega)], gamma_e = -K_P^e (omega - omega*) + ff (Eqs. 55-56).
@@ -80,7 +79,7 @@ def inner_loop(w_m: float, w_t: float, w_m_ref: float, w_t_ref: float, gains, p,
     return (ge_m - g_m) / p[P.n_m], (ge_t - g_t) / p[P.n_t]
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def cascade_law(x, ref, gains, p, diag):
     """The paper's controller, Eqs. 55-64: voltages (u_m, u_t, status) before saturation.
 

@@ -8,12 +8,11 @@ of rotation (Table 1): C_Qm_pos for omega_m >= 0, C_Qm_neg otherwise.
 
 from __future__ import annotations
 
-from numba import njit
-
 from twinrotor.model import layout as P
+from twinrotor.model.jit import leaf_kernel
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def gamma_terms(omega_m: float, omega_t: float, p) -> tuple[float, float]:
     """Gamma(omega) of Eq. 11, in rad/s^2, with the direction-dependent C_Qm."""
     c_qm = p[P.C_Qm_pos] if omega_m >= 0.0 else p[P.C_Qm_neg]
@@ -22,7 +21,7 @@ def gamma_terms(omega_m: float, omega_t: float, p) -> tuple[float, float]:
     return g_m, g_t
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def rotor_acceleration(
     omega_m: float, omega_t: float, u_m: float, u_t: float, p
 ) -> tuple[float, float]:

@@ -18,8 +18,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
+from twinrotor.model.jit import leaf_kernel
 from twinrotor.model.mechanical import input_matrix
 
 STATUS_OK = 0
@@ -27,7 +26,7 @@ STATUS_SINGULAR_E = 1
 COS_PSI_MIN = 1e-6
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def solve_rotor_thrusts(psi: float, w_psi: float, w_phi: float, w_m: float, w_t: float, p):
     """Omega = E^-1 w with direction-consistent coefficients (Eq. 61, erratum 5).
 
@@ -51,7 +50,7 @@ def solve_rotor_thrusts(psi: float, w_psi: float, w_phi: float, w_m: float, w_t:
     return (e22 * w_psi - e12 * w_phi) / det, (e11 * w_phi - e21 * w_psi) / det, STATUS_OK
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def signed_sqrt(v: float) -> float:
     """omega* = sgn(Omega) sqrt|Omega| (Eq. 64)."""
     return math.copysign(math.sqrt(abs(v)), v)

@@ -19,12 +19,11 @@ step there. No smoothing is applied, so the model stays the paper's.
 
 from __future__ import annotations
 
-from numba import njit
-
 from twinrotor.model import layout as P
+from twinrotor.model.jit import leaf_kernel
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def mass_matrix(s: float, c: float, p) -> tuple[float, float, float]:
     """M(q) of Eq. 46 as (M11, M12, M22); M21 = M12. Units kg m^2."""
     m11 = p[P.J1] + p[P.J2]
@@ -38,7 +37,7 @@ def mass_matrix(s: float, c: float, p) -> tuple[float, float, float]:
     return m11, m12, m22
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def coriolis_matrix(
     s: float, c: float, dpsi: float, dphi: float, p
 ) -> tuple[float, float, float, float]:
@@ -50,13 +49,13 @@ def coriolis_matrix(
     return 0.0, c12, c21, c22
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def gravity_torque(s: float, c: float, p) -> float:
     """G_psi of Eq. 51 in N m (G_phi = 0): g (l_T1 m_T1 cos psi + l_T2 m_T2 sin psi)."""
     return p[P.g] * (p[P.lm_T1] * c + p[P.lm_T2] * s)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def friction_torque(dpsi: float, dphi: float, p) -> tuple[float, float]:
     """F(q_dot) of Eq. 52 in N m: viscous plus Coulomb, sgn(0) = 0."""
     f_psi = p[P.f_vpsi] * dpsi + p[P.f_cpsi] * _sign(dpsi)
@@ -64,7 +63,7 @@ def friction_torque(dpsi: float, dphi: float, p) -> tuple[float, float]:
     return f_psi, f_phi
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def input_matrix(
     c: float, main_positive: bool, tail_positive: bool, p
 ) -> tuple[float, float, float, float]:
@@ -79,7 +78,7 @@ def input_matrix(
     return c_tm * p[P.l_m], -p[P.C_Rt], -c_rm * c, c_tt * p[P.l_t] * c
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def cable_and_reaction_torque(
     c: float, phi: float, domega_m: float, domega_t: float, p
 ) -> tuple[float, float]:
@@ -89,7 +88,7 @@ def cable_and_reaction_torque(
     return t_psi, t_phi
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def _sign(x: float) -> float:
     if x > 0.0:
         return 1.0

@@ -21,18 +21,17 @@ Away from the stops neither rule is active, so the smooth dynamics are untouched
 
 Axis locks (a pinned rig, as the identification experiments use it) reuse the resting
 contact rule: ``plant_rhs_locked`` holds the locked axes and moves the free one by its
-own row of Eq. 45. ``rk4_step`` takes the lock; with ``LOCK_NONE`` it calls ``plant_rhs``
-exactly as before.
+own row of Eq. 45. ``rk4_step`` takes the lock; with ``LOCK_NONE`` it evaluates
+``state_derivative`` (the body of ``plant_rhs``) exactly as before.
 """
 
 from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import rotor_acceleration
+from twinrotor.model.jit import leaf_kernel
 from twinrotor.model.mechanical import (
     cable_and_reaction_torque,
     coriolis_matrix,
@@ -47,7 +46,7 @@ LOCK_NONE, LOCK_PSI, LOCK_PHI, LOCK_BOTH = 0, 1, 2, 3
 LOCKS = {"none": LOCK_NONE, "psi": LOCK_PSI, "phi": LOCK_PHI, "both": LOCK_BOTH}
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def saturate(u: float, u_max: float) -> float:
     """Clip a voltage to [-u_max, u_max]."""
     if u > u_max:
@@ -57,11 +56,15 @@ def saturate(u: float, u_max: float) -> float:
     return u
 
 
-@njit(cache=True, error_model="numpy")
-def _eq45_terms(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float):
+@leaf_kernel
+def _eq45_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_t: float,
+                u_m: float, u_t: float, p, tau_psi: float, tau_phi: float):
     """Both sides of Eq. 45 at x: (r_psi, r_phi, M11, M12, M22, omega_dot_m, omega_dot_t),
-    where r = E Omega - C q_dot - G - F - T + tau is the right-hand side and M the inertia."""
-    psi, phi, dpsi, dphi, w_m, w_t = x[0], x[1], x[2], x[3], x[4], x[5]
+    where r = E Omega - C q_dot - G - F - T + tau is the right-hand side and M the inertia.
+
+    The state comes in as scalars: the integrator keeps the state and the stage
+    derivatives in registers instead of writing and re-reading arrays that could alias
+    ``p``."""
     u_max = p[P.u_max]
     dw_m, dw_t = rotor_acceleration(w_m, w_t, saturate(u_m, u_max), saturate(u_t, u_max), p)
 
@@ -81,11 +84,20 @@ def _eq45_terms(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float):
     return r_psi, r_phi, m11, m12, m22, dw_m, dw_t
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def plant_rhs(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, out) -> None:
     """Write dx/dt into ``out`` (length 6) for state ``x`` and raw voltages (saturated here)."""
-    psi, phi, dpsi, dphi = x[0], x[1], x[2], x[3]
-    r_psi, r_phi, m11, m12, m22, dw_m, dw_t = _eq45_terms(x, u_m, u_t, p, tau_psi, tau_phi)
+    d = state_derivative(x[0], x[1], x[2], x[3], x[4], x[5], u_m, u_t, p, tau_psi, tau_phi)
+    for i in range(6):
+        out[i] = d[i]
+
+
+@leaf_kernel
+def state_derivative(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_t: float,
+                     u_m: float, u_t: float, p, tau_psi: float, tau_phi: float):
+    """dx/dt as a 6-tuple (the body of ``plant_rhs``, on scalars)."""
+    r_psi, r_phi, m11, m12, m22, dw_m, dw_t = _eq45_terms(psi, phi, dpsi, dphi, w_m, w_t,
+                                                          u_m, u_t, p, tau_psi, tau_phi)
     det = m11 * m22 - m12 * m12
     dd_psi = (m22 * r_psi - m12 * r_phi) / det
     dd_phi = (m11 * r_phi - m12 * r_psi) / det
@@ -108,15 +120,11 @@ def plant_rhs(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, out)
         dd_psi = 0.0
         dd_phi = 0.0
 
-    out[0] = 0.0 if at_psi_stop else dpsi
-    out[1] = 0.0 if at_phi_stop else dphi
-    out[2] = dd_psi
-    out[3] = dd_phi
-    out[4] = dw_m
-    out[5] = dw_t
+    return (0.0 if at_psi_stop else dpsi, 0.0 if at_phi_stop else dphi, dd_psi, dd_phi,
+            dw_m, dw_t)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def plant_rhs_locked(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float,
                      lock: int, out) -> None:
     """``plant_rhs`` with axes pinned (``lock`` = LOCK_PSI, LOCK_PHI or LOCK_BOTH).
@@ -125,46 +133,51 @@ def plant_rhs_locked(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: floa
     of Eq. 45 with the locked axis' acceleration removed (the resting-contact rule of the
     stops), and still meets its own stops. The rotors (Eq. 9) are unaffected.
     """
-    psi, phi, dpsi, dphi = x[0], x[1], x[2], x[3]
-    r_psi, r_phi, m11, _, m22, dw_m, dw_t = _eq45_terms(x, u_m, u_t, p, tau_psi, tau_phi)
-    out[0] = 0.0
-    out[1] = 0.0
-    out[2] = 0.0
-    out[3] = 0.0
+    d = state_derivative_locked(x[0], x[1], x[2], x[3], x[4], x[5], u_m, u_t, p, tau_psi,
+                                tau_phi, lock)
+    for i in range(6):
+        out[i] = d[i]
+
+
+@leaf_kernel
+def state_derivative_locked(psi: float, phi: float, dpsi: float, dphi: float, w_m: float,
+                            w_t: float, u_m: float, u_t: float, p, tau_psi: float,
+                            tau_phi: float, lock: int):
+    """dx/dt as a 6-tuple with axes pinned (the body of ``plant_rhs_locked``, on scalars)."""
+    r_psi, r_phi, m11, _, m22, dw_m, dw_t = _eq45_terms(psi, phi, dpsi, dphi, w_m, w_t,
+                                                        u_m, u_t, p, tau_psi, tau_phi)
+    d_psi, d_phi, dd_psi, dd_phi = 0.0, 0.0, 0.0, 0.0
     if lock == LOCK_PSI:
         dd_phi = r_phi / m22
         at_phi_stop = (phi >= p[P.phi_max] and dphi >= 0.0) or (
             phi <= p[P.phi_min] and dphi <= 0.0)
         if at_phi_stop and _pushes_into_stop(phi, dd_phi, p[P.phi_min], p[P.phi_max]):
             dd_phi = 0.0
-        out[1] = 0.0 if at_phi_stop else dphi
-        out[3] = dd_phi
+        d_phi = 0.0 if at_phi_stop else dphi
     elif lock == LOCK_PHI:
         dd_psi = r_psi / m11
         at_psi_stop = (psi >= p[P.psi_max] and dpsi >= 0.0) or (
             psi <= p[P.psi_min] and dpsi <= 0.0)
         if at_psi_stop and _pushes_into_stop(psi, dd_psi, p[P.psi_min], p[P.psi_max]):
             dd_psi = 0.0
-        out[0] = 0.0 if at_psi_stop else dpsi
-        out[2] = dd_psi
-    out[4] = dw_m
-    out[5] = dw_t
+        d_psi = 0.0 if at_psi_stop else dpsi
+    return d_psi, d_phi, dd_psi, dd_phi, dw_m, dw_t
 
 
-@njit(cache=True, error_model="numpy")
-def _rhs(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, lock: int, out) -> None:
+@leaf_kernel
+def _rhs(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, u_m: float,
+         u_t: float, p, tau_psi: float, tau_phi: float, lock: int):
     if lock == LOCK_NONE:
-        plant_rhs(x, u_m, u_t, p, tau_psi, tau_phi, out)
-    else:
-        plant_rhs_locked(x, u_m, u_t, p, tau_psi, tau_phi, lock, out)
+        return state_derivative(x0, x1, x2, x3, x4, x5, u_m, u_t, p, tau_psi, tau_phi)
+    return state_derivative_locked(x0, x1, x2, x3, x4, x5, u_m, u_t, p, tau_psi, tau_phi, lock)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def _pushes_into_stop(angle: float, accel: float, lower: float, upper: float) -> bool:
     return (angle >= upper and accel > 0.0) or (angle <= lower and accel < 0.0)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def apply_stops(x, p) -> None:
     """Perfectly inelastic impact: put an axis past a stop back on it, remove its velocity.
 
@@ -187,25 +200,26 @@ def apply_stops(x, p) -> None:
         x[3] = max(x[3], 0.0)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def rk4_step(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float, work,
              lock: int = 0) -> None:
     """One classic RK4 step of length h (s) in place on x, then the stop impacts.
 
-    ``work`` is a (5, 6) scratch array: four stage derivatives and one stage state;
-    ``lock`` pins axes (``LOCK_*``, see ``plant_rhs_locked``).
+    ``lock`` pins axes (``LOCK_*``, see ``plant_rhs_locked``). The stages live in scalars
+    (``state_derivative``); ``work`` is no longer used and stays in the signature for the
+    callers. Same operations, same order as the array form: x + (h/2) k1, x + (h/2) k2,
+    x + h k3, x + h/6 (k1 + 2 k2 + 2 k3 + k4).
     """
-    k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
-    _rhs(x, u_m, u_t, p, tau_psi, tau_phi, lock, k1)
+    x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
+    hh = 0.5 * h
+    a = _rhs(x0, x1, x2, x3, x4, x5, u_m, u_t, p, tau_psi, tau_phi, lock)
+    b = _rhs(x0 + hh * a[0], x1 + hh * a[1], x2 + hh * a[2], x3 + hh * a[3], x4 + hh * a[4],
+             x5 + hh * a[5], u_m, u_t, p, tau_psi, tau_phi, lock)
+    c = _rhs(x0 + hh * b[0], x1 + hh * b[1], x2 + hh * b[2], x3 + hh * b[3], x4 + hh * b[4],
+             x5 + hh * b[5], u_m, u_t, p, tau_psi, tau_phi, lock)
+    d = _rhs(x0 + h * c[0], x1 + h * c[1], x2 + h * c[2], x3 + h * c[3], x4 + h * c[4],
+             x5 + h * c[5], u_m, u_t, p, tau_psi, tau_phi, lock)
+    h6 = h / 6.0
     for i in range(6):
-        xs[i] = x[i] + 0.5 * h * k1[i]
-    _rhs(xs, u_m, u_t, p, tau_psi, tau_phi, lock, k2)
-    for i in range(6):
-        xs[i] = x[i] + 0.5 * h * k2[i]
-    _rhs(xs, u_m, u_t, p, tau_psi, tau_phi, lock, k3)
-    for i in range(6):
-        xs[i] = x[i] + h * k3[i]
-    _rhs(xs, u_m, u_t, p, tau_psi, tau_phi, lock, k4)
-    for i in range(6):
-        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        x[i] += h6 * (a[i] + 2.0 * b[i] + 2.0 * c[i] + d[i])
     apply_stops(x, p)

@@ -1,0 +1,19 @@
+"""The decorator of twinrotor's leaf kernels: compiled, cached, no reference counting.
+
+A numba function that takes an array increfs it on entry and decrefs it on every exit
+(an atomic add each, ~20 cycles); numba's pruning pass removes such pairs only in simple
+control flow, and the model's branches (direction-dependent coefficients, Coulomb sgn,
+the stops) defeat it. With ``_nrt=False`` no pair is emitted at all. That is safe for a
+kernel that allocates nothing and returns no array: it only borrows the arrays of its
+caller, which keeps them alive. Every kernel decorated with ``leaf_kernel`` must be
+such a leaf (numba refuses to compile an allocation in it).
+
+Measured: one RK4 step of the plant 245 -> 171 ns (CPU time, loaded 2-core machine),
+bit for bit the same result.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+leaf_kernel = njit(cache=True, error_model="numpy", _nrt=False)
