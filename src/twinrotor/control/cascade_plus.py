@@ -58,7 +58,7 @@ S_INTEGRAL, S_REF_SPEED_PREV, S_STARTED = 0, 2, 4
 STATE_SLOTS = 5
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)  # allocates: keeps reference counting
 def cascade_plus_law(x, ref, gains, p, cstate, dt: float, diag):
     """Eqs. 55-64 plus integral action, anti-windup, omega_dot* feed-forward and reaction
     torque compensation (Eq. 53): (u_m, u_t, status) before saturation.

@@ -183,7 +183,7 @@ def _feedforward(x, ref, gains, p, cstate, dt: float):
     return ff_m, ff_t
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=True)  # allocates (_feedforward)
 def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
     """Eqs. 55-64 with the observers, integrators and feed-forward of the module
     docstring: (u_m, u_t, status) before saturation.

@@ -9,14 +9,13 @@ recipe to add one.
 
 from __future__ import annotations
 
-from numba import njit
-
 from twinrotor.control.cascade import cascade_law
 from twinrotor.control.cascade_plus import cascade_plus_law
 from twinrotor.control.cascade_robust import STATE_SLOTS, cascade_robust_law
 from twinrotor.control.lqr import lqr_law
 from twinrotor.control.pid import pid_law
 from twinrotor.control.program import program_law
+from twinrotor.model.jit import leaf_kernel
 
 CASCADE = 0
 PID = 1
@@ -29,7 +28,7 @@ STATE_SIZE = max(8, STATE_SLOTS)  # length of cstate every kind receives (17: ca
 DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, diag):
     """Voltages (u_m, u_t, status) for measured state x and reference sample ref at time t.
 

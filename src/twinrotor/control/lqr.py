@@ -29,7 +29,7 @@ S_INTEGRAL = 0  # cstate slots: z_psi, z_phi
 STATE_SLOTS = 2
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)  # allocates: keeps reference counting
 def lqr_law(x, ref, gains, p, cstate, dt: float, diag):
     """u = u_trim - K [x - x_trim; z] with conditional integration: (u_m, u_t, status)."""
     trim_out = np.empty(4)

@@ -34,7 +34,7 @@ S_INTEGRAL, S_Y_PREV, S_DERIVATIVE, S_STARTED = 0, 2, 4, 6
 STATE_SLOTS = 7
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)  # allocates: keeps reference counting
 def pid_law(x, ref, gains, p, cstate, dt: float, diag):
     """Two decoupled PIDs with back-calculation anti-windup: (u_m, u_t, status).
 

@@ -9,10 +9,11 @@ the last value is held (the config loader refuses a file that does not cover the
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from twinrotor.model.jit import leaf_kernel
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def program_law(t: float, gains, dt: float, diag):
     """(u_m, u_t, status 0) of the schedule packed in ``gains`` at time t."""
     n = gains.shape[0] // 2

@@ -33,7 +33,7 @@ from twinrotor.simulation.step import hold
 RUNNING, AT_STOP, DIVERGED = 0, 1, 2
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def observe(x, ref_kind: int, ref_vec, t: float, low, high, ref, obs) -> None:
     """obs = clip([x, q*(t), dq*(t), ddq*(t)], low, high); ``ref`` receives the sample."""
     reference_kernel(ref_kind, t, ref_vec, ref)
@@ -50,7 +50,7 @@ def observe(x, ref_kind: int, ref_vec, t: float, low, high, ref, obs) -> None:
             obs[i] = high[i]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def env_step(x, a_m: float, a_t: float, p, ref_kind: int, ref_vec, k: int, cfg, low, high,
              work, ref, obs, u):
     """One control period from t_k = k dt, in place on ``x``; returns (reward, status).
@@ -87,7 +87,7 @@ def env_step(x, a_m: float, a_t: float, p, ref_kind: int, ref_vec, k: int, cfg, 
     return reward, status
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, WORK, REFS,
                OBS, U, reward, status, terminated, truncated) -> None:
     if restart[i]:  # next-step autoreset: the vector env resets this row in Python

@@ -8,6 +8,13 @@ kernel that allocates nothing and returns no array: it only borrows the arrays o
 caller, which keeps them alive. Every kernel decorated with ``leaf_kernel`` must be
 such a leaf (numba refuses to compile an allocation in it).
 
+The closed-loop period (``simulation.step``, ``control.dispatch.controller_step``, the
+estimators, ``online_metrics.accumulate``, the gym's ``env_step``) is made of such leaves
+too. A callee without an explicit ``_nrt`` is compiled with its caller's setting, so a
+controller law that allocates (PID, LQR, cascade-plus, cascade-robust) says
+``_nrt=True`` in its own decorator; the run loops that allocate the record and the
+scratch (``simulation.kernel``) keep reference counting.
+
 Measured: one RK4 step of the plant 245 -> 171 ns (CPU time, loaded 2-core machine),
 bit for bit the same result.
 """

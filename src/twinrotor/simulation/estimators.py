@@ -38,8 +38,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from twinrotor.model.jit import leaf_kernel
 from twinrotor.simulation.layout import (
     EST_DERIVATIVE,
     EST_KALMAN,
@@ -59,7 +59,7 @@ EST_SIZE = 6
 MIN_MEAS_STD = 1e-9  # rad, floor of sigma_y (an exact sensor still gives a finite gain)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def kalman_gains(accel_std: float, meas_std: float, dt: float):
     """Steady-state (alpha, beta) of the double-integrator filter (see module doc)."""
     lam = accel_std * dt * dt / max(meas_std, MIN_MEAS_STD)
@@ -69,7 +69,7 @@ def kalman_gains(accel_std: float, meas_std: float, dt: float):
     return alpha, beta
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def estimate_rates(k: int, xm, dt: float, opts, diag, est) -> None:
     """Overwrite xm[2], xm[3] (dpsi, dphi) by the estimate from xm[0], xm[1] at sample k.
 

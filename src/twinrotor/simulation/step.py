@@ -40,6 +40,7 @@ from numba import njit
 
 from twinrotor.control.dispatch import DIAG_SIZE, controller_step
 from twinrotor.model import layout as P
+from twinrotor.model.jit import leaf_kernel
 from twinrotor.model.plant import rk4_step, saturate
 from twinrotor.references import MAX_SINES, reference_on_grid
 from twinrotor.simulation import estimators
@@ -74,7 +75,7 @@ SCRATCH_MEASURED, SCRATCH_DIAG, SCRATCH_QUEUE, SCRATCH_WORK = 0, 1, 2, 3
 SCRATCH_REF, SCRATCH_PHASORS, SCRATCH_ROW, SCRATCH_EST = 4, 5, 6, 7
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def quantize(value: float, resolution: float) -> float:
     """An encoder's reading: ``value`` rounded to the nearest multiple of ``resolution``."""
     if resolution > 0.0:
@@ -104,7 +105,7 @@ def new_scratch(delay_steps: int):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
     """Step 1: the reference sample at t_k and the measured state, into ``scratch``."""
     ref_kind, ref_vec = reference
@@ -121,14 +122,14 @@ def sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
     xm[1] = quantize(xm[1], opts[OPT_QUANT_PHI])
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def estimate_rates(k: int, dt: float, opts, scratch) -> None:
     """Step 1b: the rate estimate into the measured state (no-op for "exact")."""
     estimators.estimate_rates(k, scratch[SCRATCH_MEASURED], dt, opts, scratch[SCRATCH_DIAG],
                               scratch[SCRATCH_EST])
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def delay_and_saturate(k: int, raw_m: float, raw_t: float, queue, u_max: float):
     """The voltage applied over period k: the command of period k - d (d = len(queue) - 1,
     0 V before the first one), saturated at +-u_max."""
@@ -142,7 +143,7 @@ def delay_and_saturate(k: int, raw_m: float, raw_t: float, queue, u_max: float):
     return saturate(queue[out, 0], u_max), saturate(queue[out, 1], u_max)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def hold(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float,
          substeps: int, work, lock: int = 0) -> None:
     """The plant over one period with the voltage held: ``substeps`` RK4 steps of h,
@@ -151,7 +152,7 @@ def hold(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float,
         rk4_step(x, u_m, u_t, p, tau_psi, tau_phi, h, work, lock)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int, opts,
                        noisy: bool, scratch, row, advance: bool) -> int:
     """The record row of sample k, then (if ``advance``) the plant from t_k to t_{k+1}
@@ -194,7 +195,7 @@ def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps
     return STATUS_OK
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def actuate_and_advance(k: int, raw_m: float, raw_t: float, x, p, dt: float, substeps: int,
                         opts, noisy: bool, scratch, row, advance: bool) -> int:
     """Step 3 for a raw command: delay, saturation, then ``record_and_advance``."""
@@ -203,7 +204,7 @@ def actuate_and_advance(k: int, raw_m: float, raw_t: float, x, p, dt: float, sub
                               advance)
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bool, scratch):
     """Steps 1-2 (with the rate estimate) and the delay line: the voltage (u_m, u_t,
     status) applied over period k.
@@ -222,7 +223,7 @@ def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bo
     return u_m, u_t, status
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def closed_loop_period(k: int, x, p, controller, reference, dt: float, substeps: int, opts,
                        noisy: bool, scratch, row, advance: bool) -> int:
     """Period k of the closed loop with a compiled controller, in place on ``x``.
