@@ -2,6 +2,7 @@
 
 Run:  python benchmarks/bench_speed.py            (full, about 10 min on 2 loaded cores)
       python benchmarks/bench_speed.py --quick    (20 s horizon, fewer repeats, ~2 min)
+      python benchmarks/bench_speed.py --goals    (issue 15's goals table only, ~3 min)
 
 Prints a table; with --out FILE also writes the raw figures as JSON (the README's come
 from --out benchmarks/results/speed.json). Figures
@@ -238,11 +239,13 @@ n, duration = int(sys.argv[1]), float(sys.argv[2])
 simulate_batch(n_runs=2, duration=0.01, threads=2)  # load the cached parallel kernel
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 params = sample_parameter_vectors(np.random.default_rng(1), n, spread=0.1)
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 res = simulate_batch(params=params, duration=duration, threads=2)
 wall = time.perf_counter() - t0
+cpu = time.process_time() - c0
 rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({"n": n, "wall_s": wall, "kernel_s": res.wall_time, "ok": int(res.ok.sum()),
+print(json.dumps({"n": n, "wall_s": wall, "cpu_s": cpu, "kernel_s": res.wall_time,
+                  "ok": int(res.ok.sum()),
                   "rss_before_mib": rss0 / 1024, "peak_rss_mib": rss1 / 1024,
                   "record_is_none": res.record is None}))
 """
@@ -478,15 +481,94 @@ def print_table(r: dict) -> None:
               ", ".join(f"{k} {v:.0f}" for k, v in r["pieces_ns"].items()))
 
 
+# ---------------------------------------------------------------- issue 15 goals
+ISSUE15_GOALS = {"ratio_to_c_400s": 1.3, "batch_1000x60s_s": 6.0,
+                 "vector_env_256_steps_per_s": 400e3, "cold_cli_simulate_s": 10.0}
+
+
+def _uptime() -> str:
+    return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+
+
+def bench_cold_cli() -> dict:
+    """The first ``twinrotor simulate`` (400 s, no plots) with an empty numba cache, wall."""
+    exe = ["twinrotor"] if _which_twinrotor() else [sys.executable, "-m", "twinrotor.cli"]
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "cache")}
+        t0 = time.perf_counter()
+        subprocess.run([*exe, "simulate", "--no-plots", "--out", str(Path(tmp) / "out")],
+                       check=True, capture_output=True, env=env)
+        cold = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        subprocess.run([*exe, "simulate", "--no-plots", "--out", str(Path(tmp) / "out2")],
+                       check=True, capture_output=True, env=env)
+        warm = time.perf_counter() - t0
+    return {"command": "NUMBA_CACHE_DIR=<empty> twinrotor simulate --no-plots --out TMP",
+            "cold_s": cold, "warm_s": warm}
+
+
+def run_goals(repeats: int) -> dict:
+    """The goals table of issue 15, in one run: C ratio, batch, vector env, cold start."""
+    import bench_c_reference as cref
+    import bench_gym
+
+    r: dict = {"command": "python benchmarks/bench_speed.py --goals",
+               "date": time.strftime("%Y-%m-%d %H:%M:%S"), "uptime_before": _uptime(),
+               "repeats": repeats}
+    _log(f"load: {r['uptime_before']}")
+    r["c_reference"] = cref.compare(400.0, repeats, record_every=1)
+    _log("  " + cref.describe(r["c_reference"]))
+    c60 = cref.compare(60.0, repeats, record_every=1000)
+    r["c_reference_60s"] = c60
+    b = _child(_BATCH_CHILD, "1000", "60")
+    b["c_scalar_2_cores_estimate_s"] = 1000 * c60["c_best_s"] / 2
+    b["c_scalar_cpu_s_estimate"] = 1000 * min(c60["c_cpu_times_s"])
+    r["batch_1000"] = b
+    _log(f"  batch 1000 x 60 s, metrics only, 2 threads: {b['wall_s']:.2f} s, CPU "
+         f"{b['cpu_s']:.1f} s of both threads (C scalar on 2 cores, from the best 60 s C run: "
+         f"{b['c_scalar_2_cores_estimate_s']:.2f} s wall, {b['c_scalar_cpu_s_estimate']:.1f} s "
+         "CPU)")
+    steps = 200
+    rate = bench_gym.bench_vector(256, steps, repeats, parallel=True)
+    r["vector_env_256"] = {"env_steps_per_s": rate, "steps": steps, "parallel": True}
+    _log(f"  vector env N=256, prange: {rate / 1e3:.0f} k env steps/s")
+    r["cold_cli"] = bench_cold_cli()
+    _log(f"  first twinrotor simulate, empty cache: {r['cold_cli']['cold_s']:.1f} s "
+         f"(second: {r['cold_cli']['warm_s']:.1f} s)")
+    values = {"ratio_to_c_400s": r["c_reference"]["ratio_best"],
+              "batch_1000x60s_s": b["wall_s"],
+              "vector_env_256_steps_per_s": rate,
+              "cold_cli_simulate_s": r["cold_cli"]["cold_s"]}
+    r["goals"] = {
+        k: {"value": v, "goal": ISSUE15_GOALS[k],
+            "met": v >= ISSUE15_GOALS[k] if k.startswith("vector") else v <= ISSUE15_GOALS[k]}
+        for k, v in values.items()}
+    r["uptime_after"] = _uptime()
+    _log(f"load: {r['uptime_after']}")
+    for k, g in r["goals"].items():
+        _log(f"  {k}: {g['value']:.3g} (goal {g['goal']:g}) {'met' if g['met'] else 'MISSED'}")
+    return r
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true",
                     help="20 s accuracy horizon, 3 repeats, no N=1000 batch")
+    ap.add_argument("--goals", action="store_true",
+                    help="only the goals table of issue 15 (C ratio, batch, vector env, "
+                    "cold start); with --out, also as JSON")
     ap.add_argument("--repeats", type=int, default=None, help="repeats (default 7, quick 3)")
     ap.add_argument("--out", type=Path, default=None,
                     help="also write the raw figures to this JSON file (default: print only)")
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 7)
+    if args.goals:
+        r = run_goals(args.repeats or 5)
+        if args.out is not None:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps(r, indent=2) + "\n")
+            print(f"wrote {args.out}")
+        return 0
     out_path = args.out
     import control
     import numba
