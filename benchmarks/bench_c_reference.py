@@ -35,6 +35,7 @@ import numpy as np
 import twinrotor
 from twinrotor.config import SimulationConfig
 from twinrotor.control import cascade
+from twinrotor.model import inverse
 from twinrotor.model import layout as P
 from twinrotor.parameters import DERIVED_NAMES, PARAMETER_NAMES
 from twinrotor.references import _AXIS, MAX_SINES, REANCHOR_STEPS
@@ -58,7 +59,7 @@ def layout_header() -> str:
     lines += [f"#define N_G {len(GAINS)}", f"#define REF_AXIS {_AXIS}",
               f"#define N_R {2 * _AXIS}", f"#define MAX_SINES {MAX_SINES}",
               f"#define REANCHOR {REANCHOR_STEPS}", f"#define N_SIGNALS {L.N_SIGNALS}",
-              f"#define COS_PSI_MIN {cascade.COS_PSI_MIN!r}",
+              f"#define COS_PSI_MIN {inverse.COS_PSI_MIN!r}",
               f"#define DIVERGENCE_LIMIT {L.DIVERGENCE_LIMIT!r}"]
     for name in ("COL_T", "COL_STATE", "COL_REF", "COL_OMEGA_M_REF", "COL_OMEGA_T_REF",
                  "COL_U_M", "COL_U_T", "COL_GAMMA_PSI", "COL_GAMMA_PHI"):
