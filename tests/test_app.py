@@ -283,17 +283,27 @@ def test_animation_plays_and_moves_the_plot_cursor(page):
         time.sleep(0.2)
     buttons.nth(4).click()  # pause
     cursor_js = "() => Bokeh.documents[0].get_model_by_name('cursor0').location"
-    deadline = time.monotonic() + 10  # frames sent before the pause may still arrive
-    while True:
+    side_js = "() => Bokeh.documents[0].get_model_by_name('rig_side').data.ys[0]"
+
+    def shown() -> tuple[int, float, float, float, float]:
         k, t = int(frame.get_attribute("data-frame")), float(frame.get_attribute("data-t"))
-        if page.evaluate(cursor_js) == t or time.monotonic() > deadline:
-            break
+        psi = float(page.locator(".rig-readout span").inner_text().split("ψ = ")[1].split()[0])
+        side = page.evaluate(side_js)
+        # beam from tail (-l_t) to main (+l_m): its rise is (l_m + l_t) sin psi
+        return k, t, page.evaluate(cursor_js), side[1] - side[0], psi
+
+    # frames sent before the pause may still arrive, the readout, the cursor and the rig
+    # drawing each in their own message: wait until the page has settled on one frame
+    deadline = time.monotonic() + 10
+    k, t, cursor, slope, psi_shown = shown()
+    while time.monotonic() < deadline:
         time.sleep(0.3)
+        again = shown()
+        if again == (k, t, cursor, slope, psi_shown) and cursor == t:
+            break
+        k, t, cursor, slope, psi_shown = again
     assert k >= 10 and t == pytest.approx(0.05 * k, abs=1e-9)
-    assert page.evaluate(cursor_js) == pytest.approx(t, abs=1e-12)
-    psi_side = page.evaluate("() => Bokeh.documents[0].get_model_by_name('rig_side').data.ys[0]")
-    psi_shown = float(page.locator(".rig-readout span").inner_text().split("ψ = ")[1].split()[0])
-    slope = (psi_side[1] - psi_side[0])  # beam from tail (-l_t) to main (+l_m): sum * sin psi
+    assert cursor == pytest.approx(t, abs=1e-12)
     assert slope == pytest.approx((0.246 + 0.282) * math.sin(psi_shown), abs=2e-3)
 
 
