@@ -115,6 +115,17 @@ def test_noise_goes_to_the_axis_it_is_configured_for():
     assert abs(np.corrcoef(err[:, 0], err[:, 1])[0, 1]) < 0.05  # independent draws
 
 
+def test_tacho_bias_is_a_constant_offset_on_each_rotor_speed():
+    n = 500
+    volts = np.tile([1.5, 0.8], (n + 1, 1))
+    tables = {"simulation": {"duration": n * DT},
+              "sensors": {"bias_omega_m": 3.0, "bias_omega_t": -2.0}}
+    result, seen = _run(tables, volts)
+    np.testing.assert_allclose(seen[:, 4] - result["omega_m"], 3.0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(seen[:, 5] - result["omega_t"], -2.0, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(seen[:, :4], result.record[:, 1:5])
+
+
 # -- PID derivative filter -------------------------------------------------------------
 def test_pid_derivative_filter_closed_form():
     """y_k = v k dt (a ramp): d_k = v (1 - a^k), a = T_f / (T_f + dt)."""

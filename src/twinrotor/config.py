@@ -80,6 +80,8 @@ class SimulationOptions:
     noise_omega: float = 0.0  # rad/s, on both rotor speeds
     resolution_psi: float = 0.0  # rad, encoder quantization step (0: none)
     resolution_phi: float = 0.0  # rad
+    bias_omega_m: float = 0.0  # rad/s, constant tacho offset (not random: any seed)
+    bias_omega_t: float = 0.0  # rad/s
     delay_steps: int = 0  # input delay in controller periods
     torque_psi: float = 0.0  # N m, constant disturbance torque on pitch
     torque_phi: float = 0.0  # N m, on yaw
@@ -122,6 +124,8 @@ class SimulationOptions:
         v[L.OPT_NOISE_OMEGA] = self.noise_omega
         v[L.OPT_QUANT_PSI] = self.resolution_psi
         v[L.OPT_QUANT_PHI] = self.resolution_phi
+        v[L.OPT_BIAS_OMEGA_M] = self.bias_omega_m
+        v[L.OPT_BIAS_OMEGA_T] = self.bias_omega_t
         v[L.OPT_DELAY_STEPS] = self.delay_steps
         v[L.OPT_TAU_PSI] = self.torque_psi
         v[L.OPT_TAU_PHI] = self.torque_phi

@@ -83,7 +83,8 @@ class InitialTable:
 
 @dataclass(frozen=True)
 class SensorsTable:
-    """``[sensors]``: what the controller measures (noise, then encoder quantization)."""
+    """``[sensors]``: what the controller measures (noise, tacho bias, then encoder
+    quantization)."""
 
     noise_psi: Annotated[float, key("std of Gaussian noise on psi", "rad", ge=0)] = 0.0
     noise_phi: Annotated[float, key("std of Gaussian noise on phi", "rad", ge=0)] = 0.0
@@ -92,6 +93,10 @@ class SensorsTable:
     resolution_psi: Annotated[float, key("encoder step on psi (0: exact), e.g. 2 pi / 4096",
                                          "rad", ge=0)] = 0.0
     resolution_phi: Annotated[float, key("encoder step on phi (0: exact)", "rad", ge=0)] = 0.0
+    bias_omega_m: Annotated[float, key("constant tacho offset on the main rotor speed",
+                                       "rad/s")] = 0.0
+    bias_omega_t: Annotated[float, key("constant tacho offset on the tail rotor speed",
+                                       "rad/s")] = 0.0
 
 
 @dataclass(frozen=True)

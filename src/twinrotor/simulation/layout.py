@@ -74,7 +74,8 @@ OPT_EST_KIND, OPT_EST_CUTOFF, OPT_EST_ACCEL_STD = 12, 13, 14
 OPT_EST_MEAS_PSI, OPT_EST_MEAS_PHI, OPT_EST_GAMMA = 15, 16, 17
 OPT_LOCK = 18  # axes pinned: model.plant.LOCK_* ([model] lock)
 OPT_RECORD_MEASURED = 19  # > 0: the record's state columns hold the sensed signals
-N_OPTIONS = 20
+OPT_BIAS_OMEGA_M, OPT_BIAS_OMEGA_T = 20, 21  # rad/s, constant tacho offsets
+N_OPTIONS = 22
 
 ESTIMATORS = ("exact", "derivative", "kalman")  # OPT_EST_KIND = position in this tuple
 EST_EXACT, EST_DERIVATIVE, EST_KALMAN = (ESTIMATORS.index(e) for e in ESTIMATORS)

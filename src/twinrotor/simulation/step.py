@@ -10,7 +10,8 @@ Timing of period k, from t_k = k dt to t_{k+1}:
 
 1. ``sense``: the reference sample at t_k (Eqs. 65-68 or another kind) and what the
    sensors report of the true state x(t_k): Gaussian noise on psi, phi and both rotor
-   speeds, then encoder quantization of psi and phi (round to the nearest count);
+   speeds, a constant tacho bias on each rotor speed, then encoder quantization of psi
+   and phi (round to the nearest count);
 1b. ``estimate_rates`` (``simulation.estimators``): unless ``[estimator] kind = "exact"``,
    the measured rates are replaced by an estimate from the measured angles;
 2. the controller maps (t_k, measured state, reference) to a raw command;
@@ -56,6 +57,8 @@ from twinrotor.simulation.layout import (
     COL_U_T,
     DIVERGENCE_LIMIT,
     N_SIGNALS,
+    OPT_BIAS_OMEGA_M,
+    OPT_BIAS_OMEGA_T,
     OPT_LOCK,
     OPT_NOISE_OMEGA,
     OPT_NOISE_PHI,
@@ -118,6 +121,8 @@ def sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
         xm[1] += opts[OPT_NOISE_PHI] * np.random.standard_normal()
         xm[4] += opts[OPT_NOISE_OMEGA] * np.random.standard_normal()
         xm[5] += opts[OPT_NOISE_OMEGA] * np.random.standard_normal()
+    xm[4] += opts[OPT_BIAS_OMEGA_M]
+    xm[5] += opts[OPT_BIAS_OMEGA_T]
     xm[0] = quantize(xm[0], opts[OPT_QUANT_PSI])
     xm[1] = quantize(xm[1], opts[OPT_QUANT_PHI])
 
