@@ -11,6 +11,7 @@ plant, off the stops (``tests/test_identify.py`` checks both).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,7 +37,7 @@ def _levels(rng: np.random.Generator, t0: float, t1: float, amplitude: float,
     while t < t1:
         times.append(t)
         values.append(rng.uniform(-amplitude, amplitude))
-        t = round(t + rng.uniform(*hold), 3)
+        t = round(t + rng.uniform(*hold), 2)
     return np.array(times), np.array(values)
 
 
@@ -70,14 +71,30 @@ def _pitch_swing() -> np.ndarray:
     return _merge(60.0, off, off)
 
 
+def _ramps(t0: float, levels: list[float], hold: float, ramp: float,
+           dt: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Levels held for ``hold`` s, joined by raised-cosine ramps of ``ramp`` s sampled
+    every ``dt`` s: slower than the beam's swing, so a lightly damped beam follows them
+    without ringing."""
+    times, values = [t0], [levels[0]]
+    t = t0
+    for prev, level in itertools.pairwise(levels):
+        t += hold
+        for s in np.arange(dt, ramp + 1e-9, dt):
+            times.append(round(t + s, 3))
+            values.append(prev + (level - prev) * (1.0 - math.cos(math.pi * s / ramp)) / 2.0)
+        t += ramp
+    return np.array(times), np.array(values)
+
+
 def _pitch_thrust() -> np.ndarray:
+    """Slow main-rotor ramps through both thrust directions (down to -0.7 V: the beam
+    settles 0.15 rad above the lower stop on the nominal plant), random tail levels."""
     rng = np.random.default_rng(1202)
-    m = _staircase(0.5, [0.8, 1.2, 1.4, 1.0, 0.6, 0.2, -0.2, 0.0], 3.0)
-    pm = _levels(rng, 24.5, 60.0, 1.0, (0.5, 2.5))
-    pm = (pm[0], np.clip(pm[1] + 0.5, -0.2, 1.3))
-    pt = _levels(rng, 12.5, 60.0, 0.8, (0.3, 1.5))
-    return _merge(60.0, (np.r_[m[0], pm[0]], np.r_[m[1], pm[1]]),
-                  (np.r_[0.0, pt[0]], np.r_[0.0, pt[1]]))
+    m = _ramps(0.5, [0.0, 0.6, 1.0, 1.3, 0.9, 0.5, 0.1, -0.35, -0.7, -0.35, 0.4, 0.9],
+               2.0, 3.0)
+    pt = _levels(rng, 0.5, 60.0, 0.8, (0.3, 1.5))
+    return _merge(60.0, m, pt)
 
 
 def _yaw() -> np.ndarray:
@@ -117,8 +134,8 @@ EXPERIMENTS: dict[str, Experiment] = {
         Experiment("pitch-swing", "rotors off, the beam released from psi = -0.25 rad with yaw "
                    "locked: gravity and pitch friction (relative to the inertia)",
                    "phi", 60.0, _pitch_swing, {"psi": -0.25}, channels=("psi",)),
-        Experiment("pitch-thrust", "main-rotor staircases and levels, tail-rotor levels, yaw "
-                   "locked: C_Tm+-, C_Rt and k_gt (relative to the inertia)",
+        Experiment("pitch-thrust", "slow main-rotor ramps in both directions, tail-rotor "
+                   "levels, yaw locked: C_Tm+-, C_Rt and k_gt (relative to the inertia)",
                    "phi", 60.0, _pitch_thrust, {"psi": -0.62}, channels=("psi",)),
         Experiment("yaw", "tail- then main-rotor steps and levels, pitch locked at 0: C_Tt+-, "
                    "C_Rm+-, k_gm, the cable C_c and yaw friction (relative to the inertia)",

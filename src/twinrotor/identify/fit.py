@@ -21,6 +21,7 @@ variance.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +87,20 @@ def _initial_state(log: Log, offsets: dict[str, float]) -> np.ndarray:
     return x0
 
 
+def decimated(log: Log, factors: tuple[int, ...] = (10, 5, 2)) -> Log:
+    """``log`` on a grid q times coarser (the largest q of ``factors`` over whose blocks
+    of q samples both voltages are constant, so the coarse zero-order hold replays them
+    exactly), or ``log`` itself. The model is smooth between voltage changes and the
+    RK4 step of q dt stays far below its time constants, so the fit simulates q times
+    fewer steps for a negligible integration error."""
+    u = np.column_stack([log.data["u_m"], log.data["u_t"]])[:-1]
+    for q in factors:
+        if log.n_steps % q == 0 and np.all(u.reshape(-1, q, 2) == u[::q, None, :]):
+            return dataclasses.replace(log, data={k: v[::q] for k, v in log.data.items()},
+                                       dt=log.dt * q)
+    return log
+
+
 def simulate_log(log: Log, pvecs: np.ndarray, x0s: np.ndarray, n_steps: int | None = None
                  ) -> np.ndarray:
     """Records (runs, n_steps + 1, N_SIGNALS) of the log's voltages replayed on each plant
@@ -116,12 +131,12 @@ class _Problem:
 
     def __init__(self, logs: list[Log], base: Parameters, held: dict[str, float],
                  names: list[str], nuisance: list[tuple[int, str]]) -> None:
-        self.logs, self.base, self.held, self.names, self.nuisance = (
-            logs, base, held, names, nuisance)
-        self.scale = np.array([held[n] for n in names])
         self.sigma = [{c: noise_level(log.data[c]) for c in log.experiment.channels}
-                      for log in logs]
-        self.horizon = [log.n_steps for log in logs]
+                      for log in logs]  # on the full grid: the noise of one sample
+        self.logs, self.base, self.held, self.names, self.nuisance = (
+            [decimated(log) for log in logs], base, held, names, nuisance)
+        self.scale = np.array([held[n] for n in names])
+        self.horizon = [log.n_steps for log in self.logs]
 
     def vectors(self, theta: np.ndarray) -> tuple[np.ndarray, list[dict[str, float]]]:
         k = len(self.names)
@@ -179,7 +194,7 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
         *[h for h in (5.0, 15.0) if h < longest], longest]
     nfev = 0
     for h in horizons:
-        problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in logs]
+        problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in problem.logs]
         sol = least_squares(problem.fun, theta, jac=problem.jac, bounds=(lower, upper),
                             x_scale=np.r_[np.ones(len(names)), np.full(len(nuisance), 1e-3)],
                             method="trf", xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=40,
