@@ -57,12 +57,7 @@ def test_lump_rule_gives_back_the_lumps_and_a_physical_set():
     assert apply_lumps(base, {}).to_vector() == pytest.approx(base.to_vector(), rel=1e-13)
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(
-        reason="known: the lightly damped beam swings onto the lower stop (issue 12 open)",
-        strict=True)) if n == "pitch-thrust" else n
-    for n in EXPERIMENTS
-])
+@pytest.mark.parametrize("name", list(EXPERIMENTS))
 def test_experiment_programs_stay_within_limits_and_off_the_stops(tmp_path, name):
     write_experiment(name, tmp_path)
     program = pd.read_csv(tmp_path / "program.csv")
@@ -91,8 +86,6 @@ def recovered(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 12 open: not every lump is recovered within "
-                   "3 % yet (one yaw/thrust lump of seed 101 is 74 % off)")
 def test_recovery_of_every_lump_within_3_percent_rotors_within_1(recovered):
     for truth, result in recovered:
         for name, lump in LUMPS.items():

@@ -42,6 +42,7 @@ CHANNEL_COLUMN = {"psi": L.COL_STATE, "phi": L.COL_STATE + 1,
                   "omega_m": L.COL_STATE + 4, "omega_t": L.COL_STATE + 5}
 Z95 = 1.959963984540054
 VERBOSE = 0
+MAX_STEP = 5e-3  # s, the longest RK4 step of a decimated log's simulation
 
 
 @dataclass
@@ -90,14 +91,17 @@ def _initial_state(log: Log, offsets: dict[str, float]) -> np.ndarray:
 def decimated(log: Log, factors: tuple[int, ...] = (10, 5, 2)) -> Log:
     """``log`` on a grid q times coarser (the largest q of ``factors`` over whose blocks
     of q samples both voltages are constant, so the coarse zero-order hold replays them
-    exactly), or ``log`` itself. The model is smooth between voltage changes and the
-    RK4 step of q dt stays far below its time constants, so the fit simulates q times
-    fewer steps for a negligible integration error."""
+    exactly), or ``log`` itself. The model is smooth between voltage changes and an
+    RK4 step of up to ``MAX_STEP`` stays far below its time constants, so the fit
+    simulates several times fewer steps for a negligible integration error (the beam's
+    Coulomb friction switches sign within a step: the bound keeps that error small)."""
     u = np.column_stack([log.data["u_m"], log.data["u_t"]])[:-1]
     for q in factors:
         if log.n_steps % q == 0 and np.all(u.reshape(-1, q, 2) == u[::q, None, :]):
+            step = log.dt / log.substeps
+            per_step = min(q, max(1, round(MAX_STEP / step)))
             return dataclasses.replace(log, data={k: v[::q] for k, v in log.data.items()},
-                                       dt=log.dt * q)
+                                       dt=log.dt * q, substeps=log.substeps * q // per_step)
     return log
 
 
@@ -197,7 +201,7 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
         problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in problem.logs]
         sol = least_squares(problem.fun, theta, jac=problem.jac, bounds=(lower, upper),
                             x_scale=np.r_[np.ones(len(names)), np.full(len(nuisance), 1e-3)],
-                            method="trf", xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=40,
+                            method="trf", xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=40,
                             verbose=VERBOSE)
         theta, nfev = sol.x, nfev + sol.nfev
     jac = problem.jac(theta)
