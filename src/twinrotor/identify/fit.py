@@ -9,10 +9,12 @@ differences), so the residuals are in units of noise.
 
 The beam is lightly damped, so a free-run simulation over a whole log has a cost surface
 full of local minima in the oscillation frequency. The fit therefore grows its horizon
-(4 s, 8 s, 16 s, ... the whole log), starting each horizon from the last estimate: a
+(5 s, 15 s, the whole log), starting each horizon from the last estimate: a
 continuation in the horizon, the simple cousin of multiple shooting for logs that start
 at rest. The initial angle of a free axis is fitted too (a nuisance parameter: the
-encoder reads it within half a count).
+encoder reads it within half a count). A log whose voltages change only on a coarser
+grid (the experiments' change on a 10 ms grid) is simulated on that grid
+(``decimated``): ten times fewer steps, RK4 steps of at most 5 ms.
 
 The Jacobian is taken by forward differences, all columns in one parallel batch; the
 95 % intervals come from it at the optimum, cov = s^2 (J^T J)^-1 with s^2 the residual
