@@ -9,10 +9,12 @@ differences), so the residuals are in units of noise.
 
 The beam is lightly damped, so a free-run simulation over a whole log has a cost surface
 full of local minima in the oscillation frequency. The fit therefore grows its horizon
-(4 s, 8 s, 16 s, ... the whole log), starting each horizon from the last estimate: a
+(5 s, 15 s, the whole log), starting each horizon from the last estimate: a
 continuation in the horizon, the simple cousin of multiple shooting for logs that start
 at rest. The initial angle of a free axis is fitted too (a nuisance parameter: the
-encoder reads it within half a count).
+encoder reads it within half a count). A log whose voltages change only on a coarser
+grid (the experiments' change on a 10 ms grid) is simulated on that grid
+(``decimated``): ten times fewer steps, RK4 steps of at most 5 ms.
 
 The Jacobian is taken by forward differences, all columns in one parallel batch; the
 95 % intervals come from it at the optimum, cov = s^2 (J^T J)^-1 with s^2 the residual
@@ -21,6 +23,7 @@ variance.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +44,7 @@ CHANNEL_COLUMN = {"psi": L.COL_STATE, "phi": L.COL_STATE + 1,
                   "omega_m": L.COL_STATE + 4, "omega_t": L.COL_STATE + 5}
 Z95 = 1.959963984540054
 VERBOSE = 0
+MAX_STEP = 5e-3  # s, the longest RK4 step of a decimated log's simulation
 
 
 @dataclass
@@ -86,6 +90,23 @@ def _initial_state(log: Log, offsets: dict[str, float]) -> np.ndarray:
     return x0
 
 
+def decimated(log: Log, factors: tuple[int, ...] = (10, 5, 2)) -> Log:
+    """``log`` on a grid q times coarser (the largest q of ``factors`` over whose blocks
+    of q samples both voltages are constant, so the coarse zero-order hold replays them
+    exactly), or ``log`` itself. The model is smooth between voltage changes and an
+    RK4 step of up to ``MAX_STEP`` stays far below its time constants, so the fit
+    simulates several times fewer steps for a negligible integration error (the beam's
+    Coulomb friction switches sign within a step: the bound keeps that error small)."""
+    u = np.column_stack([log.data["u_m"], log.data["u_t"]])[:-1]
+    for q in factors:
+        if log.n_steps % q == 0 and np.all(u.reshape(-1, q, 2) == u[::q, None, :]):
+            step = log.dt / log.substeps
+            per_step = min(q, max(1, round(MAX_STEP / step)))
+            return dataclasses.replace(log, data={k: v[::q] for k, v in log.data.items()},
+                                       dt=log.dt * q, substeps=log.substeps * q // per_step)
+    return log
+
+
 def simulate_log(log: Log, pvecs: np.ndarray, x0s: np.ndarray, n_steps: int | None = None
                  ) -> np.ndarray:
     """Records (runs, n_steps + 1, N_SIGNALS) of the log's voltages replayed on each plant
@@ -116,12 +137,12 @@ class _Problem:
 
     def __init__(self, logs: list[Log], base: Parameters, held: dict[str, float],
                  names: list[str], nuisance: list[tuple[int, str]]) -> None:
-        self.logs, self.base, self.held, self.names, self.nuisance = (
-            logs, base, held, names, nuisance)
-        self.scale = np.array([held[n] for n in names])
         self.sigma = [{c: noise_level(log.data[c]) for c in log.experiment.channels}
-                      for log in logs]
-        self.horizon = [log.n_steps for log in logs]
+                      for log in logs]  # on the full grid: the noise of one sample
+        self.logs, self.base, self.held, self.names, self.nuisance = (
+            [decimated(log) for log in logs], base, held, names, nuisance)
+        self.scale = np.array([held[n] for n in names])
+        self.horizon = [log.n_steps for log in self.logs]
 
     def vectors(self, theta: np.ndarray) -> tuple[np.ndarray, list[dict[str, float]]]:
         k = len(self.names)
@@ -179,10 +200,10 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
         *[h for h in (5.0, 15.0) if h < longest], longest]
     nfev = 0
     for h in horizons:
-        problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in logs]
+        problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in problem.logs]
         sol = least_squares(problem.fun, theta, jac=problem.jac, bounds=(lower, upper),
                             x_scale=np.r_[np.ones(len(names)), np.full(len(nuisance), 1e-3)],
-                            method="trf", xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=40,
+                            method="trf", xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=40,
                             verbose=VERBOSE)
         theta, nfev = sol.x, nfev + sol.nfev
     jac = problem.jac(theta)
