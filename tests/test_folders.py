@@ -18,6 +18,8 @@ import pytest
 from twinrotor.folders import MANIFEST, MARKER, clean_stale, read_manifest
 
 QUICK = ["simulate", "--duration", "1", "--no-plots"]
+# a run that is still going when a signal arrives: about 10 s of compiled loop on 2 cores
+LONG = ["simulate", "--duration", "30000", "--every", "1000", "--no-plots"]
 
 
 def cli(args, cwd, *, env=None, umask=None, timeout=300) -> subprocess.CompletedProcess:
@@ -142,7 +144,7 @@ def test_default_names_are_unique(tmp_path):
 
 def test_sigint_leaves_nothing(tmp_path):
     out = tmp_path / "run"
-    proc = start(["simulate", "--duration", "2000", "--out", str(out)], tmp_path)
+    proc = start(LONG + ["--out", str(out)], tmp_path)
     assert wait_for(lambda: staging(tmp_path))
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
@@ -152,7 +154,7 @@ def test_sigint_leaves_nothing(tmp_path):
 
 def test_sigkill_leftover_is_cleaned_after_the_grace_period_only(tmp_path):
     out = tmp_path / "run"
-    proc = start(["simulate", "--duration", "2000", "--out", str(out)], tmp_path)
+    proc = start(LONG + ["--out", str(out)], tmp_path)
     assert wait_for(lambda: staging(tmp_path))
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
@@ -185,7 +187,7 @@ def test_staging_of_a_live_process_is_kept_however_old(tmp_path):
 
 # --- 4. an interrupted Monte Carlo study resumes to the uninterrupted result ---------------
 
-MC = ["montecarlo", "--runs", "12", "--chunk-size", "2", "--duration", "300", "--after", "5",
+MC = ["montecarlo", "--runs", "12", "--chunk-size", "2", "--duration", "3000", "--after", "5",
       "--seed", "4", "--threads", "1", "--no-plots", "--no-progress"]  # fmt: skip
 
 

@@ -168,6 +168,34 @@ class RigTable:
 
 
 @dataclass(frozen=True)
+class MonteCarloTable:
+    """``[montecarlo]``: a robustness study around the run (``twinrotor montecarlo``; a
+    single run ignores it). Validated in ``montecarlo.settings``, which also merges the
+    command line's options."""
+
+    runs: Annotated[int | None, key("number of runs (required here or as --runs)")] = None
+    seed: Annotated[int, key("master seed of every draw", ge=0)] = 0
+    uncertainty: Annotated[float, key("relative spread of every physical parameter "
+                                      "(uniform: < 1)", ge=0)] = 0.1
+    distribution: Annotated[Literal["uniform", "normal"], key(
+        "p (1 + s xi): xi uniform on [-1, 1], or standard normal (s = std)")] = "uniform"
+    uncertainty_per_parameter: Annotated[dict[str, float], key(
+        "spreads overriding 'uncertainty' for the parameters named")] = field(
+        default_factory=dict)
+    initial_spread: Annotated[float | dict[str, float], key(
+        "uniform spread of the initial state: a number (psi and phi, rad) or a table by "
+        "state name")] = field(default_factory=dict)
+    band: Annotated[float, key("tolerance band of the verdict", "rad", gt=0)] = 0.01
+    after: Annotated[float, key("time from which the error must stay in the band", "s",
+                                ge=0)] = 20.0
+    chunk_size: Annotated[int | None, key("runs per chunk (default: about 40 chunks)")] = None
+    scheduler: Annotated[str | None, key("a Dask scheduler address, e.g. tcp://host:8786 "
+                                         "(default: this machine)")] = None
+    envelope_points: Annotated[int, key("samples per run kept for the error envelope",
+                                        ge=2)] = 600
+
+
+@dataclass(frozen=True)
 class PaperTable:
     """``[reference] kind = "paper"``: Eqs. 65-68."""
 
@@ -262,7 +290,9 @@ def json_schema() -> dict[str, Any]:
         "oneOf": [_kind_schema(k, t, {}, DEFAULT_REFERENCE) for k, t in REFERENCE_KINDS.items()],
     }
     properties["montecarlo"] = {"type": "object",
-                                "description": "a Monte Carlo study (twinrotor.montecarlo)"}
+                                "description": MonteCarloTable.__doc__.split("\n")[0],
+                                "properties": key_properties(MonteCarloTable),
+                                "additionalProperties": False}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "twinrotor run configuration",
@@ -299,6 +329,7 @@ def markdown_reference() -> str:
 
     for name, table in TABLES.items():
         rows(f"`[{name}]`", table, table())
+    rows("`[montecarlo]`", MonteCarloTable, MonteCarloTable())
     for kind, table in REFERENCE_KINDS.items():
         rows(f'`[reference]` kind = "{kind}"', table, table())
     model = key_properties(ModelTable)

@@ -34,20 +34,14 @@ from typing import Any
 
 from twinrotor._checks import STATE_NAMES
 from twinrotor.config import ConfigError, SimulationConfig, from_dict, read_toml
+from twinrotor.config_tables import MonteCarloTable, keys_of
 from twinrotor.sampling import DISTRIBUTIONS, FIXED_NAMES, PERTURBED_NAMES
 
 __all__ = ["MonteCarloSettings", "load_study", "resolve_settings"]
 
-KEYS = (
-    "runs", "seed", "uncertainty", "distribution", "uncertainty_per_parameter",
-    "initial_spread", "band", "after", "chunk_size", "scheduler", "envelope_points",
-)  # fmt: skip
-
-DEFAULTS: dict[str, Any] = {
-    "runs": None, "seed": 0, "uncertainty": 0.1, "distribution": "uniform",
-    "uncertainty_per_parameter": {}, "initial_spread": {}, "band": 0.01, "after": 20.0,
-    "chunk_size": None, "scheduler": None, "envelope_points": 600,
-}  # fmt: skip
+# the keys and defaults of the [montecarlo] table, from its declaration
+KEYS = tuple(f.name for f in keys_of(MonteCarloTable))
+DEFAULTS: dict[str, Any] = dict(vars(MonteCarloTable()))
 
 
 @dataclass(frozen=True)
