@@ -144,7 +144,7 @@ def test_default_names_are_unique(tmp_path):
 
 def test_sigint_leaves_nothing(tmp_path):
     out = tmp_path / "run"
-    proc = start(LONG + ["--out", str(out)], tmp_path)
+    proc = start([*LONG, "--out", str(out)], tmp_path)
     assert wait_for(lambda: staging(tmp_path))
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
@@ -154,7 +154,7 @@ def test_sigint_leaves_nothing(tmp_path):
 
 def test_sigkill_leftover_is_cleaned_after_the_grace_period_only(tmp_path):
     out = tmp_path / "run"
-    proc = start(LONG + ["--out", str(out)], tmp_path)
+    proc = start([*LONG, "--out", str(out)], tmp_path)
     assert wait_for(lambda: staging(tmp_path))
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
