@@ -32,9 +32,16 @@ def cli(args, cwd, *, env=None, umask=None, timeout=300) -> subprocess.Completed
                           env=env, preexec_fn=pre)  # fmt: skip
 
 
+def _default_sigint() -> None:
+    # a shell that starts the suite in the background without job control makes SIGINT
+    # ignored, and an ignored signal is inherited: give the child Python's usual Ctrl-C
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(args, cwd) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "twinrotor", *args], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
 
 
 def wait_for(predicate, timeout=240.0):
