@@ -66,8 +66,8 @@ MUTANTS = (
     Mutant("settled-metrics-strict", "simulation/online_metrics.py",
            "if t >= settle:", "if t > settle:"),
     Mutant("rk4-weights", "model/plant.py",
-           "(k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])",
-           "(k1[i] + 2.0 * k2[i] + k3[i] + 2.0 * k4[i])"),
+           "h6 * (a[i] + 2.0 * b[i] + 2.0 * c[i] + d[i])",
+           "h6 * (a[i] + 2.0 * b[i] + c[i] + 2.0 * d[i])"),
     Mutant("cable-sign", "model/mechanical.py", "(phi - p[P.phi_0])", "(p[P.phi_0] - phi)"),
 )
 

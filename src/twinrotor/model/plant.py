@@ -102,20 +102,16 @@ def state_derivative(psi: float, phi: float, dpsi: float, dphi: float, w_m: floa
     dd_psi = (m22 * r_psi - m12 * r_phi) / det
     dd_phi = (m11 * r_phi - m12 * r_psi) / det
 
-    at_psi_stop = (psi >= p[P.psi_max] and dpsi >= 0.0) or (psi <= p[P.psi_min] and dpsi <= 0.0)
-    at_phi_stop = (phi >= p[P.phi_max] and dphi >= 0.0) or (phi <= p[P.phi_min] and dphi <= 0.0)
+    at_psi_stop = _on_stop(psi, dpsi, p[P.psi_min], p[P.psi_max])
+    at_phi_stop = _on_stop(phi, dphi, p[P.phi_min], p[P.phi_max])
     hold_psi = at_psi_stop and _pushes_into_stop(psi, dd_psi, p[P.psi_min], p[P.psi_max])
     hold_phi = at_phi_stop and _pushes_into_stop(phi, dd_phi, p[P.phi_min], p[P.phi_max])
     if hold_psi and not hold_phi:
         dd_psi = 0.0
-        dd_phi = r_phi / m22
-        if at_phi_stop and _pushes_into_stop(phi, dd_phi, p[P.phi_min], p[P.phi_max]):
-            dd_phi = 0.0
+        dd_phi = _alone(phi, r_phi / m22, p[P.phi_min], p[P.phi_max], at_phi_stop)
     elif hold_phi and not hold_psi:
         dd_phi = 0.0
-        dd_psi = r_psi / m11
-        if at_psi_stop and _pushes_into_stop(psi, dd_psi, p[P.psi_min], p[P.psi_max]):
-            dd_psi = 0.0
+        dd_psi = _alone(psi, r_psi / m11, p[P.psi_min], p[P.psi_max], at_psi_stop)
     elif hold_psi and hold_phi:
         dd_psi = 0.0
         dd_phi = 0.0
@@ -148,18 +144,12 @@ def state_derivative_locked(psi: float, phi: float, dpsi: float, dphi: float, w_
                                                         u_m, u_t, p, tau_psi, tau_phi)
     d_psi, d_phi, dd_psi, dd_phi = 0.0, 0.0, 0.0, 0.0
     if lock == LOCK_PSI:
-        dd_phi = r_phi / m22
-        at_phi_stop = (phi >= p[P.phi_max] and dphi >= 0.0) or (
-            phi <= p[P.phi_min] and dphi <= 0.0)
-        if at_phi_stop and _pushes_into_stop(phi, dd_phi, p[P.phi_min], p[P.phi_max]):
-            dd_phi = 0.0
+        at_phi_stop = _on_stop(phi, dphi, p[P.phi_min], p[P.phi_max])
+        dd_phi = _alone(phi, r_phi / m22, p[P.phi_min], p[P.phi_max], at_phi_stop)
         d_phi = 0.0 if at_phi_stop else dphi
     elif lock == LOCK_PHI:
-        dd_psi = r_psi / m11
-        at_psi_stop = (psi >= p[P.psi_max] and dpsi >= 0.0) or (
-            psi <= p[P.psi_min] and dpsi <= 0.0)
-        if at_psi_stop and _pushes_into_stop(psi, dd_psi, p[P.psi_min], p[P.psi_max]):
-            dd_psi = 0.0
+        at_psi_stop = _on_stop(psi, dpsi, p[P.psi_min], p[P.psi_max])
+        dd_psi = _alone(psi, r_psi / m11, p[P.psi_min], p[P.psi_max], at_psi_stop)
         d_psi = 0.0 if at_psi_stop else dpsi
     return d_psi, d_phi, dd_psi, dd_phi, dw_m, dw_t
 
@@ -175,6 +165,21 @@ def _rhs(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, u_m: 
 @leaf_kernel
 def _pushes_into_stop(angle: float, accel: float, lower: float, upper: float) -> bool:
     return (angle >= upper and accel > 0.0) or (angle <= lower and accel < 0.0)
+
+
+@leaf_kernel
+def _on_stop(angle: float, rate: float, lower: float, upper: float) -> bool:
+    """Resting contact: on (or past) a stop and not moving away from it."""
+    return (angle >= upper and rate >= 0.0) or (angle <= lower and rate <= 0.0)
+
+
+@leaf_kernel
+def _alone(angle: float, accel: float, lower: float, upper: float, on_stop: bool) -> float:
+    """The acceleration of an axis moving by its own row of Eq. 45 (the other one held),
+    held in turn if it rests on a stop and pushes into it."""
+    if on_stop and _pushes_into_stop(angle, accel, lower, upper):
+        return 0.0
+    return accel
 
 
 @leaf_kernel
