@@ -331,3 +331,25 @@ def test_nothing_received_is_evaluated_or_unpickled():
     source = "".join(p.read_text() for p in (Path(tr.__file__).parent / "rig").glob("*.py"))
     for word in ("import pickle", "pickle.load", "eval(", "exec(", "marshal", "json.loads"):
         assert word not in source, word
+
+
+def test_a_run_folder_can_be_overwritten_but_never_one_with_foreign_files(tmp_path, config):
+    out = tmp_path / "run"
+    command = _cli("run", "--rig", "sim", "--config", str(config), "--duration", "0.2",
+                   "--out", str(out))
+    first = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr
+    manifest = json.loads((out / ".twinrotor-manifest.json").read_text())
+    assert manifest["command"] == "run" and manifest["complete"]
+    assert sorted(manifest["files"]) == sorted(p.name for p in out.iterdir()
+                                               if not p.name.startswith("."))
+    periods = json.loads((out / "timing.json").read_text())["periods"]
+    (out / "timing.json").write_text("stale")
+    again = subprocess.run([*command, "--overwrite"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert json.loads((out / "timing.json").read_text())["periods"] == periods
+    (out / "notes.txt").write_text("mine")
+    refused = subprocess.run([*command, "--overwrite"], capture_output=True, text=True,
+                             timeout=300)
+    assert refused.returncode == 2 and "did not write" in refused.stderr
+    assert (out / "notes.txt").read_text() == "mine" and (out / "trajectory.csv").exists()

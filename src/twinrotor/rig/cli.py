@@ -89,6 +89,7 @@ def add_run_parser(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from twinrotor.folders import remove_own
     from twinrotor.output import check_out_folder
     from twinrotor.rig import SimRig, UdpRig
     from twinrotor.rig.runner import measured_only, run
@@ -98,7 +99,9 @@ def _run(args: argparse.Namespace) -> int:
 
     cfg = measured_only(resolve_config(args.config, duration=args.duration))
     safety = load_rig_settings(args.config, cfg.params)
-    check_out_folder(args.out, overwrite=args.overwrite)
+    previous = check_out_folder(args.out, overwrite=args.overwrite)
+    if previous:  # --overwrite of an earlier run's folder: only the files it listed go
+        remove_own(args.out, previous)
     if args.rig == "sim":
         rig = SimRig(cfg)
     else:

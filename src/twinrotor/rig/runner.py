@@ -23,6 +23,7 @@ import numpy as np
 
 from twinrotor.config import ConfigError, SimulationConfig
 from twinrotor.control.base import STATUS_MESSAGES
+from twinrotor.folders import write_manifest
 from twinrotor.rig.base import Rig
 from twinrotor.rig.kernels import control_from_measurement
 from twinrotor.rig.settings import RigSettings
@@ -179,6 +180,9 @@ def write_log(log: RunLog, report: dict, cfg: SimulationConfig, out: Path) -> No
         pyarrow.csv.write_csv(table, fh, pyarrow.csv.WriteOptions(include_header=False))
     (out / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
     (out / "config.toml").write_text(cfg.to_toml())
+    # a later --overwrite may replace the folder only because it lists what we wrote
+    write_manifest(out, "run", complete=log.reason == "completed",
+                   files=["trajectory.csv", "timing.json", "config.toml"])
 
 
 def run(rig: Rig, cfg: SimulationConfig, safety: RigSettings, out: Path,
