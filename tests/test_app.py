@@ -3,7 +3,9 @@
 The browser tests start ``twinrotor app`` on a free port in a subprocess, drive Debian's
 headless chromium with Playwright and read every number back from the page (the plots'
 data sources, the metrics table's ``data-value`` cells). They are skipped, with the
-reason, when chromium or Playwright is missing. Screenshots go to docs/images/app-*.png.
+reason, when chromium or Playwright is missing. Screenshots go to a temporary folder, or
+to docs/images/app-*.png (the docs' figures) with ``TWINROTOR_UPDATE_SCREENSHOTS=1``: a
+test run never rewrites files of the repository.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import socket
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 from pathlib import Path
@@ -33,7 +36,8 @@ from twinrotor.control.designs import CONTROLLERS, CascadeController
 from twinrotor.sampling import sample_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
-IMAGES = ROOT / "docs" / "images"
+IMAGES = (ROOT / "docs" / "images" if os.environ.get("TWINROTOR_UPDATE_SCREENSHOTS") == "1"
+          else Path(tempfile.mkdtemp(prefix="twinrotor-app-shots-")))
 CHROMIUM = shutil.which("chromium")
 CHROMIUM_ARGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
