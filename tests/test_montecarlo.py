@@ -214,3 +214,23 @@ def test_study_configs_load(path):
     cfg, table = load_study(path)
     settings = resolve_settings(table)
     assert settings.runs >= 100 and settings.after < cfg.duration
+
+
+def test_the_figures_leave_the_callers_matplotlib_backend_alone(tmp_path):
+    """A notebook's inline backend must survive writing a study's figures."""
+    import matplotlib
+    from PIL import Image
+
+    from twinrotor.montecarlo import write_outputs
+
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")
+    try:
+        written = write_outputs(_run(runs=2), tmp_path, plots=True)
+        assert matplotlib.get_backend() == "svg"
+    finally:
+        matplotlib.use(previous)
+    for name in ("mc_envelope.png", "mc_histograms.png"):
+        assert tmp_path / name in written
+        assert Image.open(tmp_path / name).size == {"mc_envelope.png": (1320, 720),
+                                                    "mc_histograms.png": (1440, 720)}[name]

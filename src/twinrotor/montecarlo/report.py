@@ -209,13 +209,10 @@ def format_summary(summary: dict[str, Any]) -> str:
 def plot_envelope(t: np.ndarray, env: dict[str, np.ndarray], settings: MonteCarloSettings,
                   path: Path, title: str = "") -> Path:
     """Median and 5-95 % band of e_psi and e_phi: whole run (left), t >= after (right)."""
-    import matplotlib
+    from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6), constrained_layout=True,
-                             gridspec_kw={"width_ratios": [1, 1.3]})
+    fig = Figure(figsize=(11, 6), layout="constrained")
+    axes = fig.subplots(2, 2, gridspec_kw={"width_ratios": [1, 1.3]})
     late = t >= settings.after - 1e-12
     for row, (axis, sym) in enumerate((("psi", "ψ"), ("phi", "φ"))):
         lo, med, hi = (env[f"e_{axis}_{k}"] for k in ("q05", "median", "q95"))
@@ -244,16 +241,12 @@ def plot_envelope(t: np.ndarray, env: dict[str, np.ndarray], settings: MonteCarl
         ax.set_xlabel("t [s]")
     fig.suptitle(title or "Monte Carlo envelope of the tracking errors")
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
 def plot_histograms(table, settings: MonteCarloSettings, path: Path, title: str = "") -> Path:
     """Histograms of the main metrics over the finished runs."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
     from matplotlib.ticker import NullFormatter
 
     ok = table["status"].to_numpy() == 0
@@ -265,7 +258,8 @@ def plot_histograms(table, settings: MonteCarloSettings, path: Path, title: str 
         ("u_m_sat_time", "time u_m saturated [s]", False),
         ("u_t_sat_time", "time u_t saturated [s]", False),
     ]
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6), constrained_layout=True)
+    fig = Figure(figsize=(12, 6), layout="constrained")
+    axes = fig.subplots(2, 3)
     for ax, (col, label, log) in zip(axes.flat, panels, strict=True):
         v = table.loc[ok, col].to_numpy(dtype=float)
         v = v[np.isfinite(v)]
@@ -287,5 +281,4 @@ def plot_histograms(table, settings: MonteCarloSettings, path: Path, title: str 
     axes[1, 0].set_ylabel("runs")
     fig.suptitle(title or f"Monte Carlo: {ok.sum()} finished runs")
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
