@@ -196,3 +196,64 @@ def test_experiment_cli_lists_and_writes(tmp_path, capsys):
     assert (tmp_path / "yaw" / "program.csv").is_file()
     assert _run(["experiment", "nope", "--out", tmp_path / "x"]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_hac_meat_is_the_bartlett_weighted_double_sum():
+    """hac_meat (FFT) against the double sum sum_t sum_s w(|t - s|) g_t g_s^T by hand."""
+    from twinrotor.identify import fit
+
+    rng = np.random.default_rng(5)
+    lengths = [120, 80]
+    jac = rng.normal(size=(sum(lengths), 3))
+    e = rng.normal(size=sum(lengths))
+    resid = np.convolve(e, np.ones(6) / 6, mode="same")  # correlated residuals
+    expected = np.zeros((3, 3))
+    at = 0
+    for n in lengths:
+        g = jac[at:at + n] * resid[at:at + n, None]
+        lag = fit.bandwidth(resid[at:at + n] - resid[at:at + n].mean())
+        assert 1 <= lag < n
+        at += n
+        for t in range(n):
+            for s in range(n):
+                if abs(t - s) <= lag:
+                    expected += (1 - abs(t - s) / (lag + 1)) * np.outer(g[t], g[s])
+    assert fit.hac_meat(jac, resid, lengths) == pytest.approx(expected, rel=1e-10, abs=1e-10)
+
+
+def _true_lumps_but(truth: dict[str, float], experiment: str) -> tr.Parameters:
+    return apply_lumps(tr.Parameters(), {n: v for n, v in truth.items()
+                                         if LUMPS[n].experiment != experiment})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "name"), [(1004, "pitch-swing"), (1002, "yaw")])
+def test_stages_that_once_ended_in_a_far_minimum_recover(tmp_path, seed, name):
+    """Seed 1004's swing (v_psi was -79 %) and seed 1002's yaw (every lump 10-80 times too
+    large) from the base values, before the equation-error start: now within 3 %. The
+    other lumps are the rig's, so that the stage is tested alone."""
+    rig, truth = synthetic_rig(seed)
+    log = record(name, rig, tmp_path, seed)
+    result = tr.identify([log], base=_true_lumps_but(truth, name))
+    for lump in EXPERIMENTS[name].lumps:
+        assert result.lumps[lump] == pytest.approx(truth[lump], rel=0.03), lump
+
+
+def test_equation_error_start_is_near_the_truth(tmp_path):
+    """The linear pre-fit of the pitch-thrust lumps (Eq. 45, first row) from one log with
+    quantized encoders lands within 10 % of the rig's lumps (the base values are up to
+    20 % off)."""
+    from twinrotor.identify import fit
+    from twinrotor.identify.data import read_log
+    from twinrotor.identify.prefit import equation_error
+
+    rig, truth = synthetic_rig(1004)
+    log = read_log(record("pitch-thrust", rig, tmp_path, 1004))
+    base = _true_lumps_but(truth, "pitch-thrust")
+    record_ = fit.simulate_log(log, base.to_vector()[None, :],
+                               fit._initial_state(log, {})[None, :])[0]
+    speeds = record_[:, [fit.CHANNEL_COLUMN["omega_m"], fit.CHANNEL_COLUMN["omega_t"]]]
+    names = list(EXPERIMENTS["pitch-thrust"].lumps)
+    got = equation_error([log], base, lumps_of(base), names, [speeds])
+    for n in names:
+        assert got[n] == pytest.approx(truth[n], rel=0.10), n

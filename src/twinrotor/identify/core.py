@@ -9,6 +9,7 @@ is an error.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -126,6 +127,19 @@ def fit_quality(params: Parameters, log: Log, role: str) -> tuple[dict, np.ndarr
     return row, rec
 
 
+def _extend(names: list[str], cov: np.ndarray, fit: StageFit) -> tuple[list[str], np.ndarray]:
+    """The joint covariance of all lumps fitted so far, with ``fit``'s block and its
+    cross-covariance with the earlier ones."""
+    k = len(fit.names)
+    out = np.zeros((len(names) + k, len(names) + k))
+    out[: len(names), : len(names)] = cov
+    out[len(names):, len(names):] = fit.covariance
+    if fit.prior_names:
+        out[len(names):, : len(names)] = fit.cross
+        out[: len(names), len(names):] = fit.cross.T
+    return names + list(fit.names), out
+
+
 def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None,
              free: Sequence[str] | None = None, validate: Sequence[str | Path | Log] = (),
              experiment: str | None = None) -> IdentificationResult:
@@ -152,6 +166,8 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
                 raise ValueError(f"--free {n}: no given log determines it (it needs the "
                                  f"{LUMPS[n].experiment!r} experiment)")
     current = lumps_of(base)
+    joint_names: list[str] = []
+    joint_cov = np.zeros((0, 0))
     warnings: list[str] = []
     stages: list[StageFit] = []
     for name, exp in EXPERIMENTS.items():
@@ -171,8 +187,11 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
                             "held at the base value")
         if not ok:
             continue
-        fit = fit_experiment(group, base, current, ok)
+        start = time.perf_counter()
+        fit = fit_experiment(group, base, current, ok, (joint_names, joint_cov))
+        fit.wall = time.perf_counter() - start
         stages.append(fit)
+        joint_names, joint_cov = _extend(joint_names, joint_cov, fit)
         for i, n in enumerate(fit.names):
             current[n] = float(fit.estimate[i])
             if fit.std[i] > 0.25 * abs(fit.estimate[i]):

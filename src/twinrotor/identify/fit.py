@@ -7,23 +7,44 @@ sum_c sum_k ((y_c,sim(t_k) - y_c,meas(t_k)) / sigma_c)^2 over the channels the e
 excites. sigma_c is the channel's noise level estimated from the data (second
 differences), so the residuals are in units of noise.
 
+The start is the better (lower cost) of the base values and an equation-error pre-fit
+(``prefit.equation_error``: a linear regression of the free axis' filtered acceleration
+on the lumps, no local minima). From the base values alone the fit could end in a far
+minimum: seed 1004's swing with v_psi -79 %, seed 1002's yaw with every lump 10-80
+times too large (the yaw angle then follows its quasi-static response, which a common
+scale of all yaw lumps leaves unchanged).
+
 The beam is lightly damped, so a free-run simulation over a whole log has a cost surface
 full of local minima in the oscillation frequency. The fit therefore grows its horizon
 (5 s, 15 s, the whole log), starting each horizon from the last estimate: a
 continuation in the horizon, the simple cousin of multiple shooting for logs that start
-at rest. The initial angle of a free axis is fitted too (a nuisance parameter: the
-encoder reads it within half a count). A log whose voltages change only on a coarser
-grid (the experiments' change on a 10 ms grid) is simulated on that grid
+at rest. On a short horizon only the lumps it excites are fitted (column norm at least
+``EXCITED`` of the whole log's): the yaw log's main-rotor steps start at 36 s, and a
+free but unexcited lump would drift anywhere. Each horizon continues from the last
+estimate unless the start has the lower cost on it. Every lump stays within a factor
+``BOUND`` of its base value. The initial angle of a free axis is fitted too (a nuisance
+parameter: the encoder reads it within half a count). A log whose voltages change only
+on a coarser grid (the experiments' change on a 10 ms grid) is simulated on that grid
 (``decimated``): ten times fewer steps, RK4 steps of at most 5 ms.
 
-The Jacobian is taken by forward differences, all columns in one parallel batch; the
-95 % intervals come from it at the optimum, cov = s^2 (J^T J)^-1 with s^2 the residual
-variance.
+The Jacobian is taken by forward differences, all columns in one parallel batch. The
+95 % intervals come from it at the optimum, by the sandwich (Newey-West) covariance
+cov = B S B, B = (J^T J)^-1, S = sum_l w_l sum_t g_t g_(t+l)^T with g_t = J_t^T r_t and
+Bartlett weights w_l = 1 - |l| / (L + 1) (``hac_meat``). The plain s^2 (J^T J)^-1 assumes
+white residuals; the residuals of a quantized encoder are not white (on a slowly moving
+or resting beam the quantization error stays put for many samples), and the sandwich
+does not need them to be: it is consistent for any short-memory residual, with the
+bandwidth L taken from the residuals' own autocorrelation (``bandwidth``). The lumps of
+earlier stages are held, not known: their covariance C_h is carried into this stage by
+the delta method, cov += G C_h G^T with G = B J^T J_h the sensitivity of the estimate
+to the held lumps (``prior`` of ``fit_experiment``), and the cross-covariance -G C_h
+carries on to later stages.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,8 +53,9 @@ from scipy.optimize import least_squares
 from twinrotor.control.dispatch import PROGRAM, STATE_SIZE
 from twinrotor.identify.data import Log
 from twinrotor.identify.lumps import LUMPS, apply_lumps
+from twinrotor.identify.prefit import equation_error
 from twinrotor.model.plant import LOCKS
-from twinrotor.parameters import Parameters
+from twinrotor.parameters import ParameterError, Parameters
 from twinrotor.references import PaperReference
 from twinrotor.simulation import layout as L
 from twinrotor.simulation.kernel import run_batch_kernel
@@ -43,8 +65,9 @@ __all__ = ["StageFit", "fit_experiment", "noise_level", "simulate_log"]
 CHANNEL_COLUMN = {"psi": L.COL_STATE, "phi": L.COL_STATE + 1,
                   "omega_m": L.COL_STATE + 4, "omega_t": L.COL_STATE + 5}
 Z95 = 1.959963984540054
-VERBOSE = 0
+VERBOSE = int(__import__("os").environ.get("TR_ID_VERBOSE", "0"))
 MAX_STEP = 5e-3  # s, the longest RK4 step of a decimated log's simulation
+BOUND = 10.0  # every lump stays within [base / BOUND, base * BOUND]
 
 
 @dataclass
@@ -61,6 +84,9 @@ class StageFit:
     n_residuals: int
     s2: float
     nfev: int
+    prior_names: list[str] = dataclasses.field(default_factory=list)
+    cross: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+    wall: float = 0.0  # s, the stage's fitting time
 
     @property
     def std(self) -> np.ndarray:
@@ -144,9 +170,10 @@ class _Problem:
         self.scale = np.array([held[n] for n in names])
         self.horizon = [log.n_steps for log in self.logs]
 
-    def vectors(self, theta: np.ndarray) -> tuple[np.ndarray, list[dict[str, float]]]:
+    def vectors(self, theta: np.ndarray, held: dict[str, float] | None = None
+                ) -> tuple[np.ndarray, list[dict[str, float]]]:
         k = len(self.names)
-        values = dict(self.held)
+        values = dict(self.held if held is None else held)
         values.update({n: theta[i] * self.scale[i] for i, n in enumerate(self.names)})
         p = apply_lumps(self.base, values).to_vector()
         offsets: list[dict[str, float]] = [{} for _ in self.logs]
@@ -154,9 +181,12 @@ class _Problem:
             offsets[log_index][name] = theta[k + j]
         return p, offsets
 
-    def residuals_many(self, thetas: list[np.ndarray]) -> np.ndarray:
-        """Residual vectors (len(thetas), N) of several parameter points, one batch per log."""
-        built = [self.vectors(th) for th in thetas]
+    def residuals_many(self, thetas: list[np.ndarray],
+                       helds: list[dict[str, float] | None] | None = None) -> np.ndarray:
+        """Residual vectors (len(thetas), N) of several parameter points, one batch per log
+        (``helds``: other values of the held lumps, per point)."""
+        helds = [None] * len(thetas) if helds is None else helds
+        built = [self.vectors(th, h) for th, h in zip(thetas, helds, strict=True)]
         pv = np.array([b[0] for b in built])
         out = []
         for i, log in enumerate(self.logs):
@@ -177,51 +207,159 @@ class _Problem:
         r = self.residuals_many([theta])[0]
         return np.where(np.isfinite(r), r, 1e6)
 
-    def jac(self, theta: np.ndarray) -> np.ndarray:
+    def jac(self, theta: np.ndarray, columns: np.ndarray | None = None) -> np.ndarray:
+        """Forward-difference Jacobian (the ``columns`` of it: a boolean mask)."""
         steps = np.where(np.arange(theta.size) < len(self.names), 1e-5 * np.abs(theta) + 1e-9,
                          1e-6)
-        points = [theta] + [theta + steps[i] * np.eye(theta.size)[i] for i in range(theta.size)]
+        index = np.arange(theta.size) if columns is None else np.flatnonzero(columns)
+        points = [theta] + [theta + steps[i] * np.eye(theta.size)[i] for i in index]
         r = self.residuals_many(points)
-        return ((r[1:] - r[0]) / steps[:, None]).T
+        return ((r[1:] - r[0]) / steps[index, None]).T
+
+    def jac_held(self, theta: np.ndarray, names: list[str]) -> np.ndarray:
+        """d residuals / d held lump (absolute units), forward differences in one batch."""
+        steps = [1e-5 * abs(self.held[n]) + 1e-12 for n in names]
+        helds = [None] + [self.held | {n: self.held[n] + h} for n, h in
+                          zip(names, steps, strict=True)]
+        r = self.residuals_many([theta] * len(helds), helds)
+        return ((r[1:] - r[0]) / np.array(steps)[:, None]).T
+
+
+EXCITED = 0.1  # a lump is fitted on a short horizon if its column there is >= this share
+#                of its column over the whole log
+
+
+class _Sub:
+    """The problem over the entries ``free`` of theta, the others fixed."""
+
+    def __init__(self, problem: _Problem, theta: np.ndarray, free: np.ndarray) -> None:
+        self.problem, self.theta, self.free = problem, theta.copy(), free
+
+    def full(self, x: np.ndarray) -> np.ndarray:
+        theta = self.theta.copy()
+        theta[self.free] = x
+        return theta
+
+    def fun(self, x: np.ndarray) -> np.ndarray:
+        return self.problem.fun(self.full(x))
+
+    def jac(self, x: np.ndarray) -> np.ndarray:
+        return self.problem.jac(self.full(x), self.free)
 
 
 def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
-                   names: list[str]) -> StageFit:
-    """Fit the lumps ``names`` (the others stay at ``held``) to one experiment's logs."""
+                   names: list[str],
+                   prior: tuple[list[str], np.ndarray] | None = None) -> StageFit:
+    """Fit the lumps ``names`` (the others stay at ``held``) to one experiment's logs.
+
+    ``prior`` = (names, covariance) of lumps fitted by earlier stages: their uncertainty
+    is carried into this stage's covariance (delta method, ``hac_meat``)."""
     exp = logs[0].experiment
     nuisance = [(i, "psi0") for i, log in enumerate(logs) if log.lock == "phi"]
     nuisance += [(i, "phi0") for i, log in enumerate(logs) if log.lock == "psi"]
     problem = _Problem(logs, base, held, names, nuisance)
     theta = np.r_[np.ones(len(names)), np.zeros(len(nuisance))]
-    lower = np.r_[np.full(len(names), 1e-3), np.full(len(nuisance), -0.01)]
-    upper = np.r_[np.full(len(names), 1e3), np.full(len(nuisance), 0.01)]
+    lower = np.r_[np.full(len(names), 1.0 / BOUND), np.full(len(nuisance), -0.01)]
+    upper = np.r_[np.full(len(names), BOUND), np.full(len(nuisance), 0.01)]
     longest = max(log.duration for log in logs)
     horizons = [longest] if exp.name == "rotors" else [
         *[h for h in (5.0, 15.0) if h < longest], longest]
     nfev = 0
-    for h in horizons:
+    x_scale = np.r_[np.ones(len(names)), np.full(len(nuisance), 1e-3)]
+    full = None
+    for i, h in enumerate(horizons):
+        if i == 0:
+            theta = _start(problem, logs, base, held, names, theta, lower, upper)
+            start = theta.copy()
+            if len(horizons) > 1:
+                full = np.linalg.norm(problem.jac(theta), axis=0)
         problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in problem.logs]
-        sol = least_squares(problem.fun, theta, jac=problem.jac, bounds=(lower, upper),
-                            x_scale=np.r_[np.ones(len(names)), np.full(len(nuisance), 1e-3)],
+        if i > 0:  # never continue from a point the start beats on this horizon
+            costs = [float(np.sum(problem.fun(th) ** 2)) for th in (theta, start)]
+            theta = theta if costs[0] <= costs[1] else start
+        free = np.ones(theta.size, dtype=bool)
+        if h < longest and full is not None:
+            # a lump this horizon does not yet excite (the yaw log's main-rotor steps
+            # start at 36 s) has a near-zero column: left free, the trust region would
+            # move it anywhere, and the next horizon would start in a far minimum
+            free[: len(names)] = (np.linalg.norm(problem.jac(theta), axis=0)
+                                  >= EXCITED * full)[: len(names)]
+        sub = _Sub(problem, theta, free)
+        sol = least_squares(sub.fun, theta[free], jac=sub.jac,
+                            bounds=(lower[free], upper[free]), x_scale=x_scale[free],
                             method="trf", xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=40,
                             verbose=VERBOSE)
-        theta, nfev = sol.x, nfev + sol.nfev
+        theta, nfev = sub.full(sol.x), nfev + sol.nfev
     jac = problem.jac(theta)
     resid = problem.fun(theta)
     n_res, n_par = resid.size, theta.size
     s2 = float(resid @ resid / max(1, n_res - n_par))
-    jtj = jac.T @ jac
-    cov_theta = s2 * correlation_inflation(resid, problem.segments()) * np.linalg.pinv(jtj)
+    bread = np.linalg.pinv(jac.T @ jac)
+    cov_theta = bread @ hac_meat(jac, resid, problem.segments()) @ bread
     k = len(names)
     scale = problem.scale
+    prior_names, prior_cov = prior if prior is not None else ([], np.zeros((0, 0)))
+    gain = np.zeros((theta.size, len(prior_names)))
+    if prior_names:
+        jac_h = problem.jac_held(theta, list(prior_names))
+        gain = bread @ (jac.T @ jac_h)  # d theta / d held: theta moves by -gain dh
+        cov_theta = cov_theta + gain @ prior_cov @ gain.T
+    if DUMP:
+        _dump(exp.name, logs, jac=jac, resid=resid, segments=problem.segments(), scale=scale,
+              theta=theta, gain=gain, prior_cov=prior_cov, k=k)
     cov = cov_theta[:k, :k] * np.outer(scale, scale)
+    cross = -(scale[:, None] * gain[:k]) @ prior_cov  # cov(lumps, prior lumps)
     col = np.linalg.norm(jac[:, :k], axis=0)
     normalised = jac[:, :k] / np.where(col > 0, col, 1.0)
     sv = np.linalg.svd(normalised, compute_uv=False)
     condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
     return StageFit(exp.name, list(names), scale.copy(), theta[:k] * scale, cov,
                     {f"{logs[i].path}:{n}": float(theta[k + j]) for j, (i, n) in
-                     enumerate(nuisance)}, condition, n_res, s2, nfev)
+                     enumerate(nuisance)}, condition, n_res, s2, nfev, list(prior_names),
+                    cross)
+
+
+DUMP = __import__("os").environ.get("TR_ID_DUMP", "")
+
+
+def _dump(name: str, logs: list[Log], **arrays) -> None:
+    import re
+    from pathlib import Path
+
+    tag = re.findall(r"s(\d+)", str(logs[0].path))
+    Path(DUMP).mkdir(parents=True, exist_ok=True)
+    np.savez(Path(DUMP) / f"{tag[-1] if tag else 'x'}-{name}.npz", **arrays)
+
+
+def _start(problem: _Problem, logs: list[Log], base: Parameters, held: dict[str, float],
+           names: list[str], theta: np.ndarray, lower: np.ndarray, upper: np.ndarray
+           ) -> np.ndarray:
+    """The better start (lower cost on the first horizon) of the held values and the
+    equation-error pre-fit (``prefit.equation_error``)."""
+    p = apply_lumps(base, held).to_vector()[None, :]
+    speeds = [simulate_log(log, p, _initial_state(log, {})[None, :])[0][:, [
+        CHANNEL_COLUMN["omega_m"], CHANNEL_COLUMN["omega_t"]]] for log in logs]
+    try:
+        pre = equation_error(logs, base, held, names, speeds)
+    except ParameterError:
+        pre = None
+    if pre is None:
+        return theta
+    guess = theta.copy()
+    guess[: len(names)] = [pre[n] / held[n] for n in names]
+    guess = np.clip(guess, lower, upper)
+    try:
+        costs = [float(np.sum(problem.fun(th) ** 2)) for th in (theta, guess)]
+    except ParameterError:
+        return theta
+    if VERBOSE:
+        print(f"start {exp_name(logs)}: held cost {costs[0]:.4g}, pre-fit cost {costs[1]:.4g}",
+              dict(zip(names, guess[: len(names)].round(3), strict=False)))
+    return guess if costs[1] < costs[0] else theta
+
+
+def exp_name(logs: list[Log]) -> str:
+    return logs[0].experiment.name
 
 
 def correlation_inflation(resid: np.ndarray, lengths: list[int], max_lag: int = 5000) -> float:
@@ -244,6 +382,57 @@ def correlation_inflation(resid: np.ndarray, lengths: list[int], max_lag: int = 
         factors.append(1.0 + 2.0 * float(rho[:stop].sum()))
         weights.append(float(acf[0]))
     return float(np.average(factors, weights=weights)) if factors else 1.0
+
+
+def hac_meat(jac: np.ndarray, resid: np.ndarray, lengths: list[int]) -> np.ndarray:
+    """Sum over pieces of sum_l w_l sum_t g_t g_(t+l)^T, g_t = J_t^T r_t (Newey-West)."""
+    k = jac.shape[1]
+    meat = np.zeros((k, k))
+    at = 0
+    for n in lengths:
+        g = jac[at:at + n] * resid[at:at + n, None]
+        r = resid[at:at + n] - resid[at:at + n].mean()
+        at += n
+        lag = bandwidth(r)
+        w = 1.0 - np.arange(lag + 1) / (lag + 1.0)  # Bartlett
+        size = 1 << int(np.ceil(np.log2(2 * n)))
+        f = np.fft.rfft(g, size, axis=0)
+        # cross-covariances c_ab(l) = sum_t g_a(t) g_b(t + l), l = 0..lag
+        for a in range(k):
+            c = np.fft.irfft(np.conj(f[:, a, None]) * f, size, axis=0)[: lag + 1]
+            row = w @ c  # sum over l >= 0 of w_l c_ab(l)
+            meat[a] += row
+    return _symmetrise_lags(meat, jac, resid, lengths)
+
+
+def _symmetrise_lags(meat: np.ndarray, jac: np.ndarray, resid: np.ndarray,
+                     lengths: list[int]) -> np.ndarray:
+    """meat holds sum_{l>=0} w_l c_ab(l); the two-sided sum is that plus its transpose
+    minus the lag-0 term counted twice."""
+    k = jac.shape[1]
+    lag0 = np.zeros((k, k))
+    at = 0
+    for n in lengths:
+        g = jac[at:at + n] * resid[at:at + n, None]
+        at += n
+        lag0 += g.T @ g
+    return meat + meat.T - lag0
+
+
+BANDWIDTH = float(__import__("os").environ.get("TR_ID_BW", "3"))
+
+
+def bandwidth(r: np.ndarray) -> int:
+    """Bartlett bandwidth (samples) for residuals ``r``: BANDWIDTH times the lag where
+    their autocorrelation first drops below 1/e."""
+    n = r.size
+    spec = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(spec * np.conj(spec))[:n]
+    if acf[0] <= 0:
+        return 0
+    below = np.flatnonzero(acf / acf[0] < math.exp(-1.0))
+    tau = int(below[0]) if below.size else n
+    return int(min(n - 1, max(1, BANDWIDTH * tau)))
 
 
 def determined(logs: list[Log], base: Parameters, held: dict[str, float],
