@@ -65,7 +65,6 @@ __all__ = ["StageFit", "fit_experiment", "noise_level", "simulate_log"]
 CHANNEL_COLUMN = {"psi": L.COL_STATE, "phi": L.COL_STATE + 1,
                   "omega_m": L.COL_STATE + 4, "omega_t": L.COL_STATE + 5}
 Z95 = 1.959963984540054
-VERBOSE = int(__import__("os").environ.get("TR_ID_VERBOSE", "0"))
 MAX_STEP = 5e-3  # s, the longest RK4 step of a decimated log's simulation
 BOUND = 10.0  # every lump stays within [base / BOUND, base * BOUND]
 
@@ -287,8 +286,7 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
         sub = _Sub(problem, theta, free)
         sol = least_squares(sub.fun, theta[free], jac=sub.jac,
                             bounds=(lower[free], upper[free]), x_scale=x_scale[free],
-                            method="trf", xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=40,
-                            verbose=VERBOSE)
+                            method="trf", xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=40)
         theta, nfev = sub.full(sol.x), nfev + sol.nfev
     jac = problem.jac(theta)
     resid = problem.fun(theta)
@@ -304,9 +302,6 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
         jac_h = problem.jac_held(theta, list(prior_names))
         gain = bread @ (jac.T @ jac_h)  # d theta / d held: theta moves by -gain dh
         cov_theta = cov_theta + gain @ prior_cov @ gain.T
-    if DUMP:
-        _dump(exp.name, logs, jac=jac, resid=resid, segments=problem.segments(), scale=scale,
-              theta=theta, gain=gain, prior_cov=prior_cov, k=k)
     cov = cov_theta[:k, :k] * np.outer(scale, scale)
     cross = -(scale[:, None] * gain[:k]) @ prior_cov  # cov(lumps, prior lumps)
     col = np.linalg.norm(jac[:, :k], axis=0)
@@ -317,18 +312,6 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
                     {f"{logs[i].path}:{n}": float(theta[k + j]) for j, (i, n) in
                      enumerate(nuisance)}, condition, n_res, s2, nfev, list(prior_names),
                     cross)
-
-
-DUMP = __import__("os").environ.get("TR_ID_DUMP", "")
-
-
-def _dump(name: str, logs: list[Log], **arrays) -> None:
-    import re
-    from pathlib import Path
-
-    tag = re.findall(r"s(\d+)", str(logs[0].path))
-    Path(DUMP).mkdir(parents=True, exist_ok=True)
-    np.savez(Path(DUMP) / f"{tag[-1] if tag else 'x'}-{name}.npz", **arrays)
 
 
 def _start(problem: _Problem, logs: list[Log], base: Parameters, held: dict[str, float],
@@ -352,36 +335,7 @@ def _start(problem: _Problem, logs: list[Log], base: Parameters, held: dict[str,
         costs = [float(np.sum(problem.fun(th) ** 2)) for th in (theta, guess)]
     except ParameterError:
         return theta
-    if VERBOSE:
-        print(f"start {exp_name(logs)}: held cost {costs[0]:.4g}, pre-fit cost {costs[1]:.4g}",
-              dict(zip(names, guess[: len(names)].round(3), strict=False)))
     return guess if costs[1] < costs[0] else theta
-
-
-def exp_name(logs: list[Log]) -> str:
-    return logs[0].experiment.name
-
-
-def correlation_inflation(resid: np.ndarray, lengths: list[int], max_lag: int = 5000) -> float:
-    """Variance inflation 1 + 2 sum_k rho_k of correlated residuals (rho_k their
-    autocorrelation, summed up to its first non-positive lag), averaged over the pieces.
-
-    Quantized encoders on a slowly moving beam give residuals that stay put for many
-    samples: treating them as white would make the intervals far too narrow.
-    """
-    factors, weights, at = [], [], 0
-    for n in lengths:
-        r = resid[at:at + n] - resid[at:at + n].mean()
-        at += n
-        spec = np.fft.rfft(r, 2 * n)
-        acf = np.fft.irfft(spec * np.conj(spec))[: min(n, max_lag)]
-        if acf[0] <= 0:
-            continue
-        rho = acf[1:] / acf[0]
-        stop = np.argmax(rho <= 0) if np.any(rho <= 0) else rho.size
-        factors.append(1.0 + 2.0 * float(rho[:stop].sum()))
-        weights.append(float(acf[0]))
-    return float(np.average(factors, weights=weights)) if factors else 1.0
 
 
 def hac_meat(jac: np.ndarray, resid: np.ndarray, lengths: list[int]) -> np.ndarray:
@@ -419,7 +373,7 @@ def _symmetrise_lags(meat: np.ndarray, jac: np.ndarray, resid: np.ndarray,
     return meat + meat.T - lag0
 
 
-BANDWIDTH = float(__import__("os").environ.get("TR_ID_BW", "3"))
+BANDWIDTH = 3.0  # Bartlett window, in units of the residuals' 1/e correlation lag
 
 
 def bandwidth(r: np.ndarray) -> int:
