@@ -22,7 +22,7 @@ import config_docs  # noqa: E402
 VALIDATOR = jsonschema.Draft202012Validator(json_schema())
 
 
-def test_readme_table_and_schema_file_are_generated_from_the_declarations():
+def test_docs_key_table_and_schema_file_are_generated_from_the_declarations():
     assert config_docs.main(["--check"]) == 0, "run python tools/config_docs.py"
     committed = json.loads((ROOT / "docs" / "twinrotor-config.schema.json").read_text())
     jsonschema.Draft202012Validator.check_schema(committed)

@@ -1,5 +1,6 @@
 """Regenerate what is derived from the config declarations (``twinrotor.config_tables``):
-the key table in the README (between its ``config-keys`` markers) and the JSON Schema
+the key table of the Configuration page, ``docs/configuration.md`` (between its
+``config-keys`` markers), and the JSON Schema
 ``docs/twinrotor-config.schema.json``. ``tests/test_config_schema.py`` fails when either
 is out of date.
 
@@ -16,12 +17,12 @@ from pathlib import Path
 from twinrotor.config_tables import json_schema_text, markdown_reference
 
 ROOT = Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
+PAGE = ROOT / "docs" / "configuration.md"
 SCHEMA = ROOT / "docs" / "twinrotor-config.schema.json"
 START, END = "<!-- config-keys:start -->\n", "<!-- config-keys:end -->\n"
 
 
-def readme_with_table(text: str) -> str:
+def page_with_table(text: str) -> str:
     """``text`` with the generated key table between the markers."""
     head, rest = text.split(START, 1)
     _, tail = rest.split(END, 1)
@@ -32,8 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--check", action="store_true", help="only check, write nothing")
     args = parser.parse_args(argv)
-    readme = README.read_text()
-    wanted = {README: readme_with_table(readme), SCHEMA: json_schema_text()}
+    wanted = {PAGE: page_with_table(PAGE.read_text()), SCHEMA: json_schema_text()}
     stale = [p for p, text in wanted.items() if not p.exists() or p.read_text() != text]
     if args.check:
         for path in stale:

@@ -3,11 +3,12 @@ units and a doc string.
 
 Everything else about the configuration is derived from these declarations: parsing and
 validation (``twinrotor.config``, through msgspec), writing the resolved TOML, the key
-table of the README (:func:`markdown_reference`) and the JSON Schema that editors use to
-complete and check a twinrotor TOML file (:func:`json_schema`). The controller tables
-are the controller designs themselves (``control.designs``: their dataclass fields are
-the keys); the reference tables are declared here (``paper``, ``constant``) or are the
-reference dataclasses (``step``, ``multisine``).
+table of the Configuration page, ``docs/configuration.md`` (:func:`markdown_reference`),
+and the JSON Schema that editors use to complete and check a twinrotor TOML file
+(:func:`json_schema`). The controller tables are the controller designs themselves
+(``control.designs``: their dataclass fields are the keys); the reference tables are
+declared here (``paper``, ``constant``) or are the reference dataclasses (``step``,
+``multisine``).
 
 Each key is ``Annotated[type, key(doc, unit, bounds...)]``; msgspec enforces the type and
 the bounds, and the dataclass' ``__post_init__`` anything else.
@@ -245,7 +246,7 @@ def keys_of(table: type) -> list[dataclasses.Field]:
             if f.init and f.name != "params" and f.metadata.get("key", True)]
 
 
-# -- derived: JSON Schema and the README's key table ---------------------------------------
+# -- derived: JSON Schema and the docs key table ---------------------------------------
 def key_properties(table: type) -> dict[str, Any]:
     """The JSON Schema of each key of a declared table (type, bounds, description, unit)."""
     hints = typing.get_type_hints(table, include_extras=True)
@@ -319,7 +320,7 @@ def _row(table: str, f: dataclasses.Field, default: Any, prop: dict[str, Any]) -
 
 
 def markdown_reference() -> str:
-    """The README's table of every key: table, key, default, unit, bounds, meaning."""
+    """The Configuration page's table of every key: table, key, default, unit, bounds, meaning."""
     lines = ["| table | key | default | unit | bounds | meaning |", "|---|---|---|---|---|---|"]
 
     def rows(label: str, table: type, instance: Any) -> None:
