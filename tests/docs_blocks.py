@@ -6,8 +6,8 @@ The rules, also written on the Development page:
   are run; ```` ```toml ```` blocks are read by the config parser (a twinrotor config
   file); the others (``yaml``, ``text``) are not code.
 - A block is skipped when the paragraph just before it is the visible line
-  ``*Not run by the tests: REASON*`` (it may wrap over several lines) (an italic paragraph on the page); so is a
-  ``toml`` block that is not a twinrotor config.
+  ``*Not run by the tests: REASON*``, an italic paragraph on the page (it may wrap over
+  several lines); so is a ``toml`` block that is not a twinrotor config.
 - A ```` ```text ```` block right after a run block (only blank lines between) is its
   expected standard output. It is compared line by line, trailing blanks ignored; a
   ``...`` stands for any text within a line, or for one or more whole lines when
