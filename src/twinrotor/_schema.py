@@ -2,7 +2,7 @@
 
 Config tables are dataclasses whose fields are ``Annotated[type, key(...)]``; msgspec
 reads the type and bounds when it validates a table, and ``twinrotor.config_tables``
-derives the JSON Schema and the README's key table from the same annotations.
+derives the JSON Schema and the key table of docs/configuration.md from the same annotations.
 """
 
 from __future__ import annotations

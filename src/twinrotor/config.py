@@ -1,7 +1,7 @@
 """Run configuration: TOML <-> validated, immutable objects, with errors that name the key.
 
 The tables and their keys are declared once, in ``twinrotor.config_tables`` (the
-README's key table and the JSON Schema ``docs/twinrotor-config.schema.json`` are
+key table of docs/configuration.md and the JSON Schema ``docs/twinrotor-config.schema.json`` are
 generated from there). This module turns tables into a :class:`SimulationConfig` and
 back: :func:`from_dict` validates each table against its declaration (msgspec) and then
 the rules that span tables (dt divides the duration and the delay, the initial angles
