@@ -1,11 +1,14 @@
 """What a ``twinrotor simulate`` run will need, estimated before it starts.
 
-The compiled run keeps its whole record in memory (one float64 row of the 17 signals per
-kept sample: 136 bytes), so memory and disk grow with duration / (dt * every). Bytes per
-row on disk, measured (400,001 rows: Parquet 166, CSV 327; 2e7 rows: Parquet 166, CSV
-328 at one CSV row in 10); we count 175 and 340. :func:`check` refuses a run that needs
-more memory than is available or more disk than is free, with one line naming the option
-that reduces it.
+A run made in one call keeps its whole record in memory (one float64 row of the 17
+signals per kept sample: 136 bytes), so its memory grows with duration / (dt * every).
+``twinrotor simulate`` streams its files chunk by chunk (``streamed=True``): it holds one
+chunk of the record, the pyarrow buffers of writing it and the rows the figures draw,
+whatever the duration (benchmarks/bench_memory.py measures it). Disk grows with the
+duration either way. Bytes per row on disk, measured (400,001 rows: Parquet 166, CSV 327;
+2e7 rows: Parquet 166, CSV 328 at one CSV row in 10); we count 175 and 340.
+:func:`check` refuses a run that needs more memory than is available or more disk than
+is free, with one line naming the option that reduces it.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ from pathlib import Path
 
 from twinrotor.simulation.layout import N_SIGNALS
 
-__all__ = ["Needs", "available_memory", "check", "csv_every_default", "estimate"]
+__all__ = ["Needs", "available_memory", "check", "csv_every_default", "estimate",
+           "streamed_memory"]
 
 ROW_BYTES = 8 * N_SIGNALS
 PARQUET_ROW_BYTES = 175
@@ -40,11 +44,22 @@ def csv_every_default(dt: float, every: int) -> int:
     return max(1, round(0.01 / (dt * every)))
 
 
-def estimate(n_steps: int, every: int, csv_every: int, *, plots: bool = True) -> Needs:
-    """Memory and disk (bytes) of a run of ``n_steps`` keeping every ``every``-th sample."""
+def streamed_memory() -> int:
+    """Memory (bytes) of a run streamed to its files: the base, a chunk of the record and
+    twice that for pyarrow's buffers of writing it, the rows the figures draw."""
+    from twinrotor.plotting import MAX_POINTS
+    from twinrotor.simulation.stream import CHUNK_ROWS
+
+    return BASE_MEMORY + (3 * CHUNK_ROWS + MAX_POINTS) * ROW_BYTES
+
+
+def estimate(n_steps: int, every: int, csv_every: int, *, plots: bool = True,
+             streamed: bool = False) -> Needs:
+    """Memory and disk (bytes) of a run of ``n_steps`` keeping every ``every``-th sample,
+    made in one call, or ``streamed`` to its files in chunks."""
     rows = n_steps // every + 1
     csv_rows = (rows - 1) // csv_every + 1
-    memory = BASE_MEMORY + rows * ROW_BYTES
+    memory = streamed_memory() if streamed else BASE_MEMORY + rows * ROW_BYTES
     disk = rows * PARQUET_ROW_BYTES + csv_rows * CSV_ROW_BYTES + plots * FIGURES_BYTES
     return Needs(rows, csv_rows, memory, disk)
 
@@ -82,14 +97,19 @@ def _size(n: float) -> str:
 
 
 def check(n_steps: int, dt: float, every: int, csv_every: int, out: Path, *,
-          plots: bool = True, memory: int | None = None, disk: int | None = None) -> Needs:
+          plots: bool = True, memory: int | None = None, disk: int | None = None,
+          streamed: bool = False) -> Needs:
     """Raise ValueError (one line) if the run would not fit; ``memory``/``disk``: what is
-    available (default: measured)."""
-    needs = estimate(n_steps, every, csv_every, plots=plots)
+    available (default: measured); ``streamed``: see :func:`estimate`."""
+    needs = estimate(n_steps, every, csv_every, plots=plots, streamed=streamed)
     memory = available_memory() if memory is None else memory
     disk = _free_disk(out) if disk is None else disk
     kept = "every sample" if every == 1 else f"1 sample in {every}"
     what = f"{n_steps * dt:g} s at dt = {dt:g} s keeping {kept} ({needs.rows} rows)"
+    if memory is not None and needs.memory > memory and streamed:
+        raise ValueError(f"{what} needs about {_size(needs.memory)} of memory whatever the "
+                         f"duration (it is written in chunks), {_size(memory)} available: "
+                         "free some memory")
     if memory is not None and needs.memory > memory:
         room = max(1, memory // 2 - BASE_MEMORY)  # leave half of it to everything else
         fit = math.ceil(every * (needs.memory - BASE_MEMORY) / room)

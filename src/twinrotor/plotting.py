@@ -109,15 +109,23 @@ PAPER_FIGURES = {
 }
 
 
+MAX_POINTS = 20_000  # points per curve of the saved figures
+
+
+def thinning(rows: int, max_points: int = MAX_POINTS) -> int:
+    """The stride that ``save_paper_figures`` draws a record of ``rows`` rows with."""
+    return max(1, int(np.ceil(rows / max_points)))
+
+
 def save_paper_figures(result: Result, folder: Path, *, formats: tuple[str, ...] = ("png",),
-                       max_points: int = 20_000) -> list[Path]:
+                       max_points: int = MAX_POINTS) -> list[Path]:
     """Figures 6-11 into ``folder`` (PNG, and PDF if asked); long runs are thinned for drawing."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    stride = max(1, int(np.ceil(result.record.shape[0] / max_points)))
+    stride = thinning(result.record.shape[0], max_points)
     thin = Result(result.config, result.record[::stride], result.metrics,
                   result.final_state, result.wall_time)
     written = []

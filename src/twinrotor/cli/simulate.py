@@ -42,8 +42,9 @@ def add_parser(sub) -> None:
 
 def _simulate(args: argparse.Namespace) -> int:
     from twinrotor import limits
-    from twinrotor.output import atomic_folder, write_result
-    from twinrotor.simulation.run import resolve_config, simulate
+    from twinrotor.output import atomic_folder, simulate_to_folder
+    from twinrotor.plotting import thinning
+    from twinrotor.simulation.run import resolve_config
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)
     if args.record is not None:
@@ -52,12 +53,14 @@ def _simulate(args: argparse.Namespace) -> int:
     if warning:
         print(f"twinrotor: warning: {warning}", file=sys.stderr)
     csv_every = args.csv_every or limits.csv_every_default(cfg.dt, args.every)
-    limits.check(cfg.n_steps, cfg.dt, args.every, csv_every,
-                 args.out or Path("twinrotor-out"), plots=not args.no_plots)
+    needs = limits.check(cfg.n_steps, cfg.dt, args.every, csv_every,
+                         args.out or Path("twinrotor-out"), plots=not args.no_plots,
+                         streamed=True)
     with atomic_folder(args.out, command="simulate", overwrite=args.overwrite) as stage:
         compile_time = _warm_up(cfg)
-        result = simulate(cfg, record_every=args.every)
-        write_result(result, stage.tmp, csv_every=csv_every)
+        # the files are streamed as the run goes; in memory only the rows the figures draw
+        result = simulate_to_folder(cfg, stage.tmp, record_every=args.every,
+                                    csv_every=csv_every, keep_every=thinning(needs.rows))
         if not args.no_plots:
             from twinrotor.plotting import save_paper_figures
 

@@ -3,7 +3,10 @@
 ``run_kernel`` simulates one run and accumulates its metrics online (so that a batch of
 thousands of long runs needs no full-rate traces); ``run_batch_kernel`` runs many in
 parallel with ``prange``, each through the very same ``run_kernel`` (which is why a
-batch is bit-for-bit equal to the same runs made one by one).
+batch is bit-for-bit equal to the same runs made one by one). ``run_kernel`` is one
+``run_span`` over all samples; a long run is the same spans one after another, carrying
+``start_run``'s buffers between them, its record handed out chunk by chunk
+(``simulation.stream``), and equals the run of one call bit for bit.
 
 Timing: the controller is sampled at t_k = k dt, k = 0..n_steps, and one period of the
 loop is ``step.closed_loop_period``. Row k of the record holds the true state at t_k,
@@ -41,35 +44,65 @@ from twinrotor.simulation.step import (
 
 
 @njit(cache=True, error_model="numpy")
-def run_kernel(x, p, controller, reference, timing, opts, output):
-    """Simulate one run in place on state ``x`` (final state on return).
+def start_run(opts):
+    """What a run carries from one span to the next, before its first sample: (scratch
+    buffers of ``step.new_scratch``: delay line, estimator memory, reference phasors, ...;
+    metric accumulators). Seeds numba's generator when the run is noisy."""
+    scratch = new_scratch(int(opts[OPT_DELAY_STEPS]))
+    if opts[OPT_SEED] >= 0.0:
+        seed_noise(int(opts[OPT_SEED]))
+    return scratch, new_accumulators()
 
-    Returns (status, step): status 0 on success, a controller status (``step`` = the
-    sample k at which it failed), or STATUS_DIVERGED with the step after which the state
-    stopped being finite (then ``x`` holds that state). ``record`` needs
-    n_steps // record_every + 1 rows when record_every > 0.
+
+@njit(cache=True, error_model="numpy")
+def run_span(k0, k1, x, p, controller, reference, timing, opts, record_every, record, carry):
+    """Samples k0 <= k < k1 (at most n_steps + 1) of a run, in place on ``x``, the
+    controller's internal state and ``carry`` (from ``start_run``).
+
+    Spans 0..k1, k1..k2, ..., ..n_steps + 1 in order give the run of one call bit for bit:
+    every state of the loop is in ``x``, the controller tuple and ``carry``, and the noise
+    comes from numba's generator, seeded once by ``start_run`` and never again, so the
+    spans must run in one thread with no other noisy run in between. The row of sample k
+    (k % record_every == 0) is ``record[k // record_every - ceil(k0 / record_every)]``;
+    record_every = 0 records nothing. Returns (status, step) as ``run_kernel``.
     """
     dt, n_steps, substeps = timing
-    record_every, record, metrics = output
-    delay = int(opts[OPT_DELAY_STEPS])
-    scratch = new_scratch(delay)
+    scratch, acc = carry
     noisy = opts[OPT_SEED] >= 0.0
-    if noisy:
-        seed_noise(int(opts[OPT_SEED]))
-    acc = new_accumulators()
     u_max = p[P.u_max]
     settle = opts[OPT_SETTLE_TIME]
     band = opts[OPT_BAND]
-    for k in range(n_steps + 1):
+    row0 = (k0 + record_every - 1) // record_every if record_every > 0 else 0
+    for k in range(k0, k1):
         recording = record_every > 0 and k % record_every == 0
-        row = record[k // record_every] if recording else scratch[SCRATCH_ROW]
+        row = record[k // record_every - row0] if recording else scratch[SCRATCH_ROW]
         status = closed_loop_period(k, x, p, controller, reference, dt, substeps, opts, noisy,
                                     scratch, row, k < n_steps)
         if status != STATUS_OK:
             return status, k + 1 if status == STATUS_DIVERGED else k
         if k < n_steps:
             accumulate(acc, k, row, u_max, settle, band)
-    finish_metrics(acc, n_steps, dt, metrics)
+    return STATUS_OK, k1
+
+
+@njit(cache=True, error_model="numpy")
+def run_kernel(x, p, controller, reference, timing, opts, output):
+    """Simulate one run in place on state ``x`` (final state on return).
+
+    Returns (status, step): status 0 on success, a controller status (``step`` = the
+    sample k at which it failed), or STATUS_DIVERGED with the step after which the state
+    stopped being finite (then ``x`` holds that state). ``record`` needs
+    n_steps // record_every + 1 rows when record_every > 0. The run is one ``run_span``
+    over all samples.
+    """
+    dt, n_steps, _ = timing
+    record_every, record, metrics = output
+    carry = start_run(opts)
+    status, step = run_span(0, n_steps + 1, x, p, controller, reference, timing, opts,
+                            record_every, record, carry)
+    if status != STATUS_OK:
+        return status, step
+    finish_metrics(carry[1], n_steps, dt, metrics)
     return STATUS_OK, n_steps
 
 
@@ -89,4 +122,5 @@ def run_batch_kernel(x0, p, ctrl_kind, gains, p_ctrl, cstate0, ref_kind, ref_vec
         x_final[r] = x
 
 
-__all__ = ["N_METRICS", "N_SIGNALS", "run_batch_kernel", "run_kernel"]
+__all__ = ["N_METRICS", "N_SIGNALS", "run_batch_kernel", "run_kernel", "run_span",
+           "start_run"]

@@ -28,7 +28,10 @@ from twinrotor.simulation.step import (
     sense,
 )
 
-__all__ = ["Result", "SimulationDiverged", "kernel_inputs", "resolve_config", "simulate"]
+__all__ = ["MAX_RECORD_ROWS", "Result", "SimulationDiverged", "kernel_inputs", "resolve_config",
+           "simulate"]
+
+MAX_RECORD_ROWS = 1 << 21  # simulate keeps at most this many rows in memory (285 MB)
 
 
 class SimulationDiverged(RuntimeError):
@@ -37,10 +40,12 @@ class SimulationDiverged(RuntimeError):
 
 @dataclass
 class Result:
-    """A finished run: the record (one row per controller sample), metrics and config.
+    """A finished run: the record (one row per ``record_every`` controller samples),
+    metrics and config.
 
     ``result["psi"]`` is a column by name (see ``SIGNALS``); ``to_dataframe()`` gives
-    them all as a pandas DataFrame.
+    them all as a pandas DataFrame. ``record_file``: the Parquet file holding the full
+    record of a run streamed to disk (``simulate(record_file=...)``), else None.
     """
 
     config: SimulationConfig
@@ -49,6 +54,8 @@ class Result:
     final_state: np.ndarray
     wall_time: float
     jit_time: float = 0.0
+    record_every: int = 1
+    record_file: Path | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -93,6 +100,7 @@ def simulate(
     preset: str | None = None,
     controller: str | ControllerDesign | Callable[[float, np.ndarray], np.ndarray] | None = None,
     record_every: int = 1,
+    record_file: str | Path | None = None,
 ) -> Result:
     """Simulate one closed-loop run; by default the paper's Section 4 scenario over 400 s.
 
@@ -103,6 +111,18 @@ def simulate(
     compiled loop's own period (same sensors, delay and disturbances; about 100x
     slower). ``record_every`` keeps every n-th sample. Raises SimulationDiverged if the
     state blows up.
+
+    Long runs: memory stays bounded whatever the duration. ``result.record`` never holds
+    more than :data:`MAX_RECORD_ROWS` rows (2**21 = 2,097,152, 285 MB: 2097 s at the
+    default 1 ms). A longer record (n_steps // record_every + 1 rows) is run in chunks and
+    ``result.record`` keeps every k-th of its rows, the fewest that fit (so
+    ``result.record_every`` = k * record_every samples apart), with a warning; the metrics
+    are those of every sample all the same (accumulated as the run goes). Give
+    ``record_file="run.parquet"`` to stream the full record to that Parquet file (the
+    columns of ``trajectory.parquet``, written under a temporary name and renamed when
+    complete; ``result.record_file`` is its path); ``result.record`` then holds the same
+    rows as without it, and no warning. Shorter runs without ``record_file`` are done as
+    before, in one call, the whole record in memory.
     """
     cfg = resolve_config(config, duration=duration, dt=dt, preset=preset)
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
@@ -115,8 +135,15 @@ def simulate(
                 f"controller must be a controller name ({', '.join(CONTROLLERS)}), a "
                 f"ControllerDesign or a callable (t, x) -> [u_m, u_t]; got {controller!r}"
             )
+        if record_file is not None:
+            raise ValueError("record_file needs a compiled controller (a name or a "
+                             "ControllerDesign), not a Python callable")
         return _simulate_python(cfg, controller, record_every)
     n = cfg.n_steps
+    if record_file is not None or n // record_every + 1 > MAX_RECORD_ROWS:
+        from twinrotor.simulation.stream import simulate_long
+
+        return simulate_long(cfg, record_every, record_file, MAX_RECORD_ROWS)
     record = np.empty((n // record_every + 1, L.N_SIGNALS))
     metrics = np.empty(L.N_METRICS)
     x = np.array(cfg.initial_state, dtype=np.float64)
@@ -131,7 +158,7 @@ def simulate(
     wall = time.perf_counter() - start
     _raise_on_status(status, step, cfg.dt, x)
     metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
-    return Result(cfg, record, metric_values, x, wall, jit)
+    return Result(cfg, record, metric_values, x, wall, jit, record_every=record_every)
 
 
 def _design(controller: str | ControllerDesign, cfg: SimulationConfig) -> ControllerDesign:
@@ -213,4 +240,5 @@ def _simulate_python(cfg: SimulationConfig, controller: Callable, record_every: 
     metrics = np.empty(L.N_METRICS)
     finish_metrics(acc, n, dt, metrics)
     metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
-    return Result(cfg, record[::record_every].copy(), metric_values, x, wall)
+    return Result(cfg, record[::record_every].copy(), metric_values, x, wall,
+                  record_every=record_every)
