@@ -7,6 +7,11 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 import tracemalloc
 from pathlib import Path
 
@@ -18,7 +23,7 @@ import pytest
 import twinrotor
 from twinrotor import limits
 from twinrotor.cli import main
-from twinrotor.folders import read_manifest
+from twinrotor.folders import MARKER, read_manifest
 from twinrotor.output import write_result
 from twinrotor.plotting import MAX_POINTS
 from twinrotor.simulation import layout as L
@@ -243,3 +248,57 @@ def test_limits_of_a_streamed_run_grow_on_disk_only():
     with pytest.raises(ValueError, match=r"of memory whatever the duration"):
         limits.check(400_000, 1e-3, 1, 10, Path("."), memory=short.memory - 1,
                      disk=2**50, streamed=True)
+
+
+# --- data safety with streaming writes: a kill while the files grow ------------------------
+
+STREAMING = ["simulate", "--duration", "20000", "--every", "50", "--no-plots"]  # 7 chunks
+
+
+def _start(args, cwd) -> subprocess.Popen:
+    def default_sigint():  # a background shell may have made SIGINT ignored
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    return subprocess.Popen([sys.executable, "-m", "twinrotor", *args], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
+
+
+def _writing(parent: Path) -> list[Path]:
+    """Staging folders whose trajectory.parquet has its first row group on disk."""
+    return [s for s in parent.glob(".twinrotor-tmp-*")
+            if (s / "trajectory.parquet").exists()
+            and (s / "trajectory.parquet").stat().st_size > 1_000_000]
+
+
+def _wait(predicate, timeout=240.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_a_kill_while_streaming_leaves_only_what_the_cleanup_handles(tmp_path, sig):
+    out = tmp_path / "run"
+    proc = _start([*STREAMING, "--out", str(out)], tmp_path)
+    assert _wait(lambda: _writing(tmp_path)), proc.stderr.read() if proc.poll() else ""
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert not out.exists()
+    left = sorted(tmp_path.glob(".twinrotor-tmp-*"))
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130, err
+        assert left == []
+        return
+    [staging] = left  # kill -9: the staging folder, with its marker, nothing else
+    assert (staging / MARKER).exists()
+    old = time.time() - 2 * 3600
+    os.utime(staging / MARKER, (old, old))
+    quick = subprocess.run([sys.executable, "-m", "twinrotor", "simulate", "--duration", "1",
+                            "--no-plots", "--out", str(tmp_path / "next")], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=300)
+    assert quick.returncode == 0, quick.stderr
+    assert not staging.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["next"]
