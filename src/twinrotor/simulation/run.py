@@ -112,17 +112,19 @@ def simulate(
     slower). ``record_every`` keeps every n-th sample. Raises SimulationDiverged if the
     state blows up.
 
-    Long runs: memory stays bounded whatever the duration. ``result.record`` never holds
-    more than :data:`MAX_RECORD_ROWS` rows (2**21 = 2,097,152, 285 MB: 2097 s at the
-    default 1 ms). A longer record (n_steps // record_every + 1 rows) is run in chunks and
-    ``result.record`` keeps every k-th of its rows, the fewest that fit (so
-    ``result.record_every`` = k * record_every samples apart), with a warning; the metrics
-    are those of every sample all the same (accumulated as the run goes). Give
+    Long runs (compiled controllers): memory stays bounded whatever the duration.
+    ``result.record`` never holds more than :data:`MAX_RECORD_ROWS` rows (2**21 =
+    2,097,152, 285 MB: 2097 s at the default 1 ms). A longer record (n_steps //
+    record_every + 1 rows) is run in chunks and ``result.record`` keeps every k-th of its
+    rows, the fewest that fit (so ``result.record_every`` = k * record_every samples
+    apart), with a warning; the metrics are those of every sample all the same
+    (accumulated as the run goes). Give
     ``record_file="run.parquet"`` to stream the full record to that Parquet file (the
     columns of ``trajectory.parquet``, written under a temporary name and renamed when
     complete; ``result.record_file`` is its path); ``result.record`` then holds the same
     rows as without it, and no warning. Shorter runs without ``record_file`` are done as
-    before, in one call, the whole record in memory.
+    before, in one call, the whole record in memory. A Python controller's run keeps
+    every sample in memory (it is about 100x slower: long runs are for compiled ones).
     """
     cfg = resolve_config(config, duration=duration, dt=dt, preset=preset)
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
