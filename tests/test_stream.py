@@ -27,7 +27,7 @@ from twinrotor.folders import MARKER, read_manifest
 from twinrotor.output import write_result
 from twinrotor.plotting import MAX_POINTS
 from twinrotor.simulation import layout as L
-from twinrotor.simulation import run, stream
+from twinrotor.simulation import run
 from twinrotor.simulation.kernel import run_kernel, run_span, start_run
 from twinrotor.simulation.online_metrics import finish_metrics
 from twinrotor.simulation.run import kernel_inputs, resolve_config
@@ -116,7 +116,7 @@ def test_streamed_run_equals_simulate(controller, every, keep_every, chunk_rows)
     cfg = rough(controller)
     whole = twinrotor.simulate(cfg, record_every=every)
     seen = []
-    streamed = stream.simulate_streamed(
+    streamed = run.simulate_streamed(
         cfg, record_every=every, keep_every=keep_every, chunk_rows=chunk_rows,
         sinks=(lambda first, block: seen.append((first, block.copy())),))
     assert [first for first, _ in seen] == list(range(0, whole.record.shape[0], chunk_rows))
@@ -148,7 +148,7 @@ kind = "cascade-robust"
 def test_cli_files_with_tiny_chunks_equal_the_one_shot_run(tmp_path, monkeypatch, extra):
     config = tmp_path / "run.toml"
     config.write_text(CONFIG)
-    monkeypatch.setattr(stream, "CHUNK_ROWS", 1000)  # 30,001 rows: 31 chunks
+    monkeypatch.setattr(run, "CHUNK_ROWS", 1000)  # 30,001 rows: 31 chunks
     out = tmp_path / "streamed"
     assert main(["simulate", "--config", str(config), "--no-plots", "--out", str(out),
                  *extra]) == 0
@@ -176,13 +176,13 @@ def test_cli_files_with_tiny_chunks_equal_the_one_shot_run(tmp_path, monkeypatch
 
 def test_cli_keeps_exactly_the_rows_the_figures_draw(tmp_path, monkeypatch):
     kept = []
-    real = stream.simulate_streamed
+    real = run.simulate_streamed
 
     def spy(*args, **kwargs):
         kept.append(kwargs["keep_every"])
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(stream, "simulate_streamed", spy)
+    monkeypatch.setattr(run, "simulate_streamed", spy)
     assert main(["simulate", "--duration", "50", "--no-plots", "--out",
                  str(tmp_path / "r")]) == 0
     assert kept == [math.ceil(50_001 / MAX_POINTS)]  # save_paper_figures' own stride
@@ -222,7 +222,7 @@ def _peak_traced(duration: float) -> int:
     cfg = resolve_config(duration=duration)
     tracemalloc.start()
     try:
-        stream.simulate_streamed(cfg, keep_every=10_000, chunk_rows=1000,
+        run.simulate_streamed(cfg, keep_every=10_000, chunk_rows=1000,
                                  sinks=(lambda first, block: None,))
         return tracemalloc.get_traced_memory()[1]
     finally:
@@ -230,7 +230,7 @@ def _peak_traced(duration: float) -> int:
 
 
 def test_memory_does_not_grow_with_the_duration():
-    stream.simulate_streamed(resolve_config(duration=0.01))  # compiled before measuring
+    run.simulate_streamed(resolve_config(duration=0.01))  # compiled before measuring
     short, long = _peak_traced(5.0), _peak_traced(60.0)
     record_60s = 60_001 * L.N_SIGNALS * 8  # 8.2 MB: what a full record would take
     assert long < short + record_60s / 20, (short, long)
@@ -240,7 +240,7 @@ def test_limits_of_a_streamed_run_grow_on_disk_only():
     short = limits.estimate(400_000, 1, 10, streamed=True)
     long = limits.estimate(40_000_000, 1, 10, streamed=True)
     assert short.memory == long.memory == limits.BASE_MEMORY + (
-        3 * stream.CHUNK_ROWS + MAX_POINTS) * 8 * L.N_SIGNALS
+        3 * run.CHUNK_ROWS + MAX_POINTS) * 8 * L.N_SIGNALS
     assert long.disk == 40_000_001 * 175 + 4_000_001 * 340 + 2 * 2**20
     with pytest.raises(ValueError, match=r"on disk.*--every \d+ fits.*--csv-every N"):
         limits.check(40_000_000, 1e-3, 1, 10, Path("."), memory=2**40,

@@ -48,7 +48,7 @@ def streamed_memory() -> int:
     """Memory (bytes) of a run streamed to its files: the base, a chunk of the record and
     twice that for pyarrow's buffers of writing it, the rows the figures draw."""
     from twinrotor.plotting import MAX_POINTS
-    from twinrotor.simulation.stream import CHUNK_ROWS
+    from twinrotor.simulation.run import CHUNK_ROWS
 
     return BASE_MEMORY + (3 * CHUNK_ROWS + MAX_POINTS) * ROW_BYTES
 

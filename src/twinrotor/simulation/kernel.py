@@ -6,7 +6,7 @@ parallel with ``prange``, each through the very same ``run_kernel`` (which is wh
 batch is bit-for-bit equal to the same runs made one by one). ``run_kernel`` is one
 ``run_span`` over all samples; a long run is the same spans one after another, carrying
 ``start_run``'s buffers between them, its record handed out chunk by chunk
-(``simulation.stream``), and equals the run of one call bit for bit.
+(``simulation.run.simulate_streamed``), and equals the run of one call bit for bit.
 
 Timing: the controller is sampled at t_k = k dt, k = 0..n_steps, and one period of the
 loop is ``step.closed_loop_period``. Row k of the record holds the true state at t_k,
