@@ -158,3 +158,15 @@ def test_montecarlo_cli_accepts_the_kind(tmp_path) -> None:
     assert code == 0
     table = pd.read_parquet(out / "runs.parquet")
     assert len(table) == 2 and (table.status == 0).all()
+
+
+@pytest.mark.parametrize("study", ["montecarlo-cascade-robust.toml",
+                                   "montecarlo-cascade-robust-20.toml"])
+def test_study_files_use_the_tuning_of_the_controller_config(study) -> None:
+    # the studies repeat configs/cascade-robust.toml's [controller] table (TOML has no
+    # include); a retune of one file without the others would measure another controller
+    tables = []
+    for name in ("cascade-robust.toml", study):
+        with (ROOT / "configs" / name).open("rb") as fh:
+            tables.append(tomllib.load(fh)["controller"])
+    assert tables[0] == tables[1]

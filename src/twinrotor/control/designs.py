@@ -242,7 +242,7 @@ class CascadeRobustController(CascadeController):
     """
 
     observer_time: Annotated[Pair, key("lumped-torque observer time constant [pitch, yaw] "
-                                       "(0: off)", "s")] = (0.2, 0.2)
+                                       "(0: off)", "s")] = (0.5, 0.2)
     rotor_observer_time: Annotated[Pair, key("rotor-speed observer time constant [main, tail] "
                                              "(0: off)", "s")] = (0.05, 0.05)
     ki_m: Annotated[Pair, key("K_I^m, integral of e_q (0: off); below kd_m * kp_m",
