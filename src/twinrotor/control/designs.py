@@ -256,7 +256,7 @@ class CascadeRobustController(CascadeController):
     feedforward: Annotated[bool, key("add the omega_dot* feed-forward along the reference")] = (
         True)
     error_limit: Annotated[Pair, key("clamp of e_q under K_P^m (saturated PD)", "rad")] = (0.1,
-                                                                                           0.1)
+                                                                                           0.2)
     coulomb_band: Annotated[float, key("smoothing of sgn(q_dot) in D (0: as printed)", "rad/s",
                                        ge=0)] = 0.0
     kind = dispatch.CASCADE_ROBUST
