@@ -242,7 +242,7 @@ class CascadeRobustController(CascadeController):
     """
 
     observer_time: Annotated[Pair, key("lumped-torque observer time constant [pitch, yaw] "
-                                       "(0: off)", "s")] = (0.2, 0.2)
+                                       "(0: off)", "s")] = (0.5, 0.2)
     rotor_observer_time: Annotated[Pair, key("rotor-speed observer time constant [main, tail] "
                                              "(0: off)", "s")] = (0.05, 0.05)
     ki_m: Annotated[Pair, key("K_I^m, integral of e_q (0: off); below kd_m * kp_m",
@@ -256,7 +256,7 @@ class CascadeRobustController(CascadeController):
     feedforward: Annotated[bool, key("add the omega_dot* feed-forward along the reference")] = (
         True)
     error_limit: Annotated[Pair, key("clamp of e_q under K_P^m (saturated PD)", "rad")] = (0.1,
-                                                                                           0.1)
+                                                                                           0.2)
     coulomb_band: Annotated[float, key("smoothing of sgn(q_dot) in D (0: as printed)", "rad/s",
                                        ge=0)] = 0.0
     kind = dispatch.CASCADE_ROBUST
