@@ -58,9 +58,9 @@ def test_install_hints_say_pip_install_dot_extra_from_a_clone():
 
 def test_huge_run_is_refused_before_it_starts(tmp_path, capsys):
     out = tmp_path / "big"
-    assert main(["simulate", "--duration", "1e6", "--out", str(out)]) == 2
+    assert main(["simulate", "--duration", "1e9", "--out", str(out)]) == 2
     line = _one_line(capsys)  # streamed: memory stays bounded, the disk is what is short
-    assert "needs about 209 GB on disk" in line and "--every" in line
+    assert "needs about 209 TB on disk" in line and "--every" in line
     assert not out.exists() and not list(tmp_path.iterdir())
 
 
