@@ -394,10 +394,11 @@ def _execute(cfg, settings, client, threads, progress, out_dir, manifest, csv, p
             errors[lo:hi] = out.errors
             if folder is not None:
                 # listed first: a kill between the two leaves a listed chunk missing (run
-                # again on --resume), never an unlisted one (a foreign file to --resume)
+                # again on --resume), never an unlisted one (a foreign file to --resume).
+                # The part file is written last: once it exists, the chunk is complete
                 folder.add(f"chunks/part-{i:04d}.parquet", f"chunks/errors-{i:04d}.npy")
-                _write_atomic(frames[i], chunk_dir / f"part-{i:04d}.parquet")
                 _save_atomic(out.errors, chunk_dir / f"errors-{i:04d}.npy")
+                _write_atomic(frames[i], chunk_dir / f"part-{i:04d}.parquet")
                 parts.append(chunk_dir / f"part-{i:04d}.parquet")
             done += hi - lo
             bar.update(hi - lo)
