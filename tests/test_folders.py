@@ -15,6 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from processes import start, wait_for
 from twinrotor.folders import MANIFEST, MARKER, clean_stale, read_manifest
 
 QUICK = ["simulate", "--duration", "1", "--no-plots"]
@@ -30,27 +31,6 @@ def cli(args, cwd, *, env=None, umask=None, timeout=300) -> subprocess.Completed
     return subprocess.run([sys.executable, "-m", "twinrotor", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout,
                           env=env, preexec_fn=pre)  # fmt: skip
-
-
-def _default_sigint() -> None:
-    # a shell that starts the suite in the background without job control makes SIGINT
-    # ignored, and an ignored signal is inherited: give the child Python's usual Ctrl-C
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-def start(args, cwd) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "twinrotor", *args], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_default_sigint)
-
-
-def wait_for(predicate, timeout=240.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def staging(parent: Path) -> list[Path]:

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 import pytest
 
 import twinrotor
+from processes import start, wait_for
 from twinrotor import limits
 from twinrotor.cli import main
 from twinrotor.folders import MARKER, read_manifest
@@ -255,15 +256,6 @@ def test_limits_of_a_streamed_run_grow_on_disk_only():
 STREAMING = ["simulate", "--duration", "20000", "--every", "50", "--no-plots"]  # 7 chunks
 
 
-def _start(args, cwd) -> subprocess.Popen:
-    def default_sigint():  # a background shell may have made SIGINT ignored
-        signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-    return subprocess.Popen([sys.executable, "-m", "twinrotor", *args], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=default_sigint)
-
-
 def _writing(parent: Path) -> list[Path]:
     """Staging folders whose trajectory.parquet has its first row group on disk."""
     return [s for s in parent.glob(".twinrotor-tmp-*")
@@ -271,20 +263,11 @@ def _writing(parent: Path) -> list[Path]:
             and (s / "trajectory.parquet").stat().st_size > 1_000_000]
 
 
-def _wait(predicate, timeout=240.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_a_kill_while_streaming_leaves_only_what_the_cleanup_handles(tmp_path, sig):
     out = tmp_path / "run"
-    proc = _start([*STREAMING, "--out", str(out)], tmp_path)
-    assert _wait(lambda: _writing(tmp_path)), proc.stderr.read() if proc.poll() else ""
+    proc = start([*STREAMING, "--out", str(out)], tmp_path)
+    assert wait_for(lambda: _writing(tmp_path)), proc.stderr.read() if proc.poll() else ""
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert not out.exists()
