@@ -1,13 +1,33 @@
-"""One compiled entry point for every built-in controller: ``controller_step``.
+"""The compiled entry points of the built-in controllers: ``law_step`` and ``controller_step``.
 
-The simulator, the batch runner and the gym environment call this kernel at each
-sampling instant. A controller kind is an integer; each kind reads its gains vector,
-its nominal parameter vector and its own slice of internal state ``cstate`` (which it
-may update: integrators, filters, memories). See ``twinrotor.control.base`` for the
-recipe to add one.
+The simulator, the batch runner and the gym environment call a law at each sampling
+instant. A controller kind is an integer; each kind reads its gains vector, its nominal
+parameter vector and its own slice of internal state ``cstate`` (which it may update:
+integrators, filters, memories). See ``twinrotor.control.base`` for the recipe to add one.
+
+The closed loop (``simulation.step``) receives the kind as a :class:`Law` and calls
+``law_step(law, ...)``: a Law's numba type is :class:`LawType` (``Law(0)``, ...), so a
+kernel taking one is compiled for that kind only, with only that kind's law in it (a
+first ``simulate`` with the cascade compiles neither PID, LQR, cascade-plus nor
+cascade-robust), and the compiled kernel is found in numba's on-disk cache by the next
+process (the type pickles as its kind). A numba dispatcher passed as an argument would
+also specialize, but its type is keyed by the object's identity, so a new process never
+finds it in the cache and compiles again. ``controller_step(kind, ...)`` takes the
+integer kind and branches over every law: for calls from Python
+(``SampledController``) and the continuous accuracy reference.
 """
 
 from __future__ import annotations
+
+from numba import types
+from numba.extending import (
+    NativeValue,
+    models,
+    overload,
+    register_model,
+    typeof_impl,
+    unbox,
+)
 
 from twinrotor.control.cascade import cascade_law
 from twinrotor.control.cascade_plus import cascade_plus_law
@@ -23,6 +43,7 @@ LQR = 2
 CASCADE_PLUS = 3
 CASCADE_ROBUST = 4
 PROGRAM = 5
+KINDS = (CASCADE, PID, LQR, CASCADE_PLUS, CASCADE_ROBUST, PROGRAM)
 STATUS_UNKNOWN_KIND = 99
 STATE_SIZE = max(8, STATE_SLOTS)  # length of cstate every kind receives (17: cascade-robust)
 DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
@@ -47,3 +68,80 @@ def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, di
     if kind == PROGRAM:
         return program_law(t, gains, dt, diag)
     return 0.0, 0.0, STATUS_UNKNOWN_KIND
+
+
+class Law:
+    """A controller kind as a kernel argument whose numba type is the kind itself."""
+
+    __slots__ = ("kind",)
+
+    def __init__(self, kind: int) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"unknown controller kind {kind!r} (known: {KINDS})")
+        self.kind = int(kind)
+
+    def __repr__(self) -> str:
+        return f"Law({self.kind})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Law) and other.kind == self.kind
+
+    def __hash__(self) -> int:
+        return hash(("Law", self.kind))
+
+
+class LawType(types.Type):
+    """numba type of a :class:`Law`: one type per kind, equal (and pickled) by its kind."""
+
+    def __init__(self, kind: int) -> None:
+        self.kind = kind
+        super().__init__(name=f"Law({kind})")
+
+
+@typeof_impl.register(Law)
+def _typeof_law(value: Law, context) -> LawType:
+    return LawType(value.kind)
+
+
+register_model(LawType)(models.OpaqueModel)  # no data: everything is in the type
+
+
+@unbox(LawType)
+def _unbox_law(typ, obj, c):
+    return NativeValue(c.context.get_constant_null(typ))
+
+
+def law_step(law: Law, t: float, x, ref, gains, p, cstate, dt: float, diag):
+    """``controller_step`` for ``law``'s kind; compiled, it holds only that kind's law
+    (an integer kind is accepted too: then it is ``controller_step``)."""
+    return controller_step(law.kind, t, x, ref, gains, p, cstate, dt, diag)
+
+
+@overload(law_step, inline="always")
+def _law_step(law, t, x, ref, gains, p, cstate, dt, diag):
+    if isinstance(law, types.Integer):  # an integer kind: every law, chosen at run time
+        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+            return controller_step(law, t, x, ref, gains, p, cstate, dt, diag)
+        return impl
+    if not isinstance(law, LawType):
+        return None
+    kind = law.kind
+    if kind == CASCADE:
+        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+            return cascade_law(x, ref, gains, p, diag)
+    elif kind == PID:
+        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+            return pid_law(x, ref, gains, p, cstate, dt, diag)
+    elif kind == LQR:
+        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+            return lqr_law(x, ref, gains, p, cstate, dt, diag)
+    elif kind == CASCADE_PLUS:
+        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+            return cascade_plus_law(x, ref, gains, p, cstate, dt, diag)
+    elif kind == CASCADE_ROBUST:
+        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+            return cascade_robust_law(x, ref, gains, p, cstate, dt, diag)
+    else:
+        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+            return program_law(t, gains, dt, diag)
+    return impl

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from twinrotor.control.dispatch import PROGRAM, STATE_SIZE
+from twinrotor.control.dispatch import PROGRAM, STATE_SIZE, Law
 from twinrotor.identify.data import Log
 from twinrotor.identify.lumps import LUMPS, apply_lumps
 from twinrotor.identify.prefit import equation_error
@@ -147,8 +147,8 @@ def simulate_log(log: Log, pvecs: np.ndarray, x0s: np.ndarray, n_steps: int | No
     ref = reference.to_vector()
     record = np.empty((runs, n + 1, L.N_SIGNALS))
     status = np.zeros((runs, 2), dtype=np.int64)
-    run_batch_kernel(np.ascontiguousarray(x0s), np.ascontiguousarray(pvecs), PROGRAM, gains,
-                     np.ascontiguousarray(pvecs), np.zeros((runs, STATE_SIZE)),
+    run_batch_kernel(np.ascontiguousarray(x0s), np.ascontiguousarray(pvecs), Law(PROGRAM),
+                     gains, np.ascontiguousarray(pvecs), np.zeros((runs, STATE_SIZE)),
                      reference.kind, np.ascontiguousarray(np.broadcast_to(ref, (runs,
                      ref.size))), (log.dt, n, log.substeps), 1, opts, record,
                      np.empty((runs, L.N_METRICS)), np.empty((runs, 6)), status)

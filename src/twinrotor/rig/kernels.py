@@ -1,7 +1,7 @@
 """The compiled pieces a rig loop shares with the simulator (``simulation.step``).
 
 The controller side (``control_from_measurement``) fills the measured state from a
-measurement, then runs the loop's own ``estimate_rates`` and ``controller_step``; the
+measurement, then runs the loop's own ``estimate_rates`` and ``law_step``; the
 plant side (``VirtualPlant``) uses ``sense`` for its sensors and ``delay_and_saturate`` +
 ``record_and_advance`` for its actuators and dynamics. A lock-step run through a rig is
 therefore the simulator's period split at the measurement, bit for bit.
@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from twinrotor.config import SimulationConfig
-from twinrotor.control.dispatch import controller_step
+from twinrotor.control.dispatch import law_step
 from twinrotor.model import layout as P
 from twinrotor.references import reference_on_grid
 from twinrotor.rig.protocol import Measurement
@@ -41,13 +41,13 @@ def control_from_measurement(k: int, psi: float, phi: float, omega_m: float, ome
     """Steps 1b-2 of the loop for a measured sample k: (raw u_m, raw u_t, status).
 
     The reference (``reference_on_grid``) must be asked for k = 0, 1, 2, ... in order."""
-    kind, gains, p_ctrl, cstate = controller
+    law, gains, p_ctrl, cstate = controller
     ref_kind, ref_vec = reference
     reference_on_grid(ref_kind, k, dt, ref_vec, scratch[SCRATCH_PHASORS], scratch[SCRATCH_REF])
     xm = scratch[SCRATCH_MEASURED]
     xm[0], xm[1], xm[2], xm[3], xm[4], xm[5] = psi, phi, 0.0, 0.0, omega_m, omega_t
     estimate_rates(k, dt, opts, scratch)
-    return controller_step(kind, k * dt, xm, scratch[SCRATCH_REF], gains, p_ctrl, cstate, dt,
+    return law_step(law, k * dt, xm, scratch[SCRATCH_REF], gains, p_ctrl, cstate, dt,
                            scratch[SCRATCH_DIAG])
 
 

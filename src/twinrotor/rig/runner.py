@@ -2,7 +2,7 @@
 
 Each period k: wait for the absolute deadline t_0 + k dt on the monotonic clock (sleep,
 then busy-wait the last ``BUSY_WAIT`` s), read the newest measurement, run the loop's
-compiled ``estimate_rates`` + ``controller_step`` (``kernels.control_from_measurement``),
+compiled ``estimate_rates`` + ``law_step`` (``kernels.control_from_measurement``),
 apply the safety layer (soft angle limits, voltage clamp, optional du/dt limit) and write
 the command. In lock-step mode the rig paces the loop instead (no waiting), which makes a
 run equal to ``twinrotor.simulate`` of the same config.

@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from twinrotor.config import SimulationConfig, SimulationOptions
-from twinrotor.control.dispatch import STATE_SIZE
+from twinrotor.control.dispatch import STATE_SIZE, Law
 from twinrotor.parameters import VECTOR_SIZE, Parameters
 from twinrotor.references import VECTOR_SIZE as REF_SIZE
 from twinrotor.references import Reference
@@ -157,7 +157,7 @@ def simulate_batch(
             hi = min(n, lo + chunk)
             sl = slice(lo, hi)
             run_batch_kernel(
-                x0[sl], p[sl], ctrl.kind, g[sl], p_ctrl[sl], cstate[sl], cfg.reference.kind,
+                x0[sl], p[sl], Law(ctrl.kind), g[sl], p_ctrl[sl], cstate[sl], cfg.reference.kind,
                 refs[sl], (cfg.dt, steps, cfg.substeps), record_every, opts[sl],
                 record[sl] if record_every else record, metrics[sl], x_final[sl], status[sl],
             )  # fmt: skip

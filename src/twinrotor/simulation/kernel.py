@@ -14,13 +14,15 @@ the reference at t_k, the voltage applied from t_k and the controller's diagnost
 Metrics use the same samples (rectangle rule over k = 0..n_steps-1 for integrals).
 
 Argument groups (tuples, so that a feature adds a field, not a positional argument):
-``controller`` = (kind, gains, nominal parameter vector, internal state),
+``controller`` = (law, gains, nominal parameter vector, internal state), ``law`` a
+``control.dispatch.Law``: the kernels are compiled for its kind only,
 ``reference`` = (kind, vector), ``timing`` = (dt, n_steps, substeps),
 ``output`` = (record_every, record, metrics).
 """
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit, prange
 
 from twinrotor.model import layout as P
@@ -98,7 +100,8 @@ def run_kernel(x, p, controller, reference, timing, opts, output):
     dt, n_steps, _ = timing
     record_every, record, metrics = output
     carry = start_run(opts)
-    status, step = run_span(0, n_steps + 1, x, p, controller, reference, timing, opts,
+    # k0 as an int64, not the literal 0: the same compiled run_span as a call from Python
+    status, step = run_span(np.int64(0), n_steps + 1, x, p, controller, reference, timing, opts,
                             record_every, record, carry)
     if status != STATUS_OK:
         return status, step
@@ -107,14 +110,15 @@ def run_kernel(x, p, controller, reference, timing, opts, output):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def run_batch_kernel(x0, p, ctrl_kind, gains, p_ctrl, cstate0, ref_kind, ref_vec, timing,
+def run_batch_kernel(x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, timing,
                      record_every, opts, record, metrics, x_final, status):
-    """``run_kernel`` for each row of the 2-D inputs, in parallel over runs."""
+    """``run_kernel`` for each row of the 2-D inputs, in parallel over runs (``law``: a
+    ``control.dispatch.Law``, shared)."""
     for r in prange(x0.shape[0]):
         x = x0[r].copy()
         cstate = cstate0[r].copy()
         rec = record[r] if record_every > 0 else record[0]
-        st, step = run_kernel(x, p[r], (ctrl_kind, gains[r], p_ctrl[r], cstate),
+        st, step = run_kernel(x, p[r], (law, gains[r], p_ctrl[r], cstate),
                               (ref_kind, ref_vec[r]), timing, opts[r],
                               (record_every, rec, metrics[r]))
         status[r, 0] = st

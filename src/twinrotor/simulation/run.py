@@ -18,8 +18,9 @@ from twinrotor._checks import STATE_NAMES
 from twinrotor.config import SimulationConfig, from_dict, load_config
 from twinrotor.control.base import STATUS_MESSAGES, ControllerDesign, ControllerError
 from twinrotor.control.designs import CONTROLLERS
+from twinrotor.control.dispatch import Law
 from twinrotor.simulation import layout as L
-from twinrotor.simulation.kernel import run_kernel, run_span, start_run
+from twinrotor.simulation.kernel import run_span, start_run
 from twinrotor.simulation.online_metrics import accumulate, finish_metrics, new_accumulators
 from twinrotor.simulation.step import (
     SCRATCH_DIAG,
@@ -151,13 +152,18 @@ def simulate(
     metrics = np.empty(L.N_METRICS)
     x = np.array(cfg.initial_state, dtype=np.float64)
     p, ctrl, reference, opts = kernel_inputs(cfg)
-    start = time.perf_counter()  # one step on copies: compiles or loads the kernel
-    run_kernel(x.copy(), p, (*ctrl[:3], ctrl[3].copy()), reference, (cfg.dt, 1, cfg.substeps), opts,
-               (0, record, np.empty(L.N_METRICS)))
+    # ``run_kernel`` from Python: its three parts, the kernels ``simulate_streamed`` (and so
+    # ``twinrotor simulate``) runs too, so that a first run compiles one of them, not two
+    start = time.perf_counter()  # one step on copies: compiles or loads the kernels
+    run_span(0, 1, x.copy(), p, (*ctrl[:3], ctrl[3].copy()), reference, (cfg.dt, 1, cfg.substeps),
+             opts, 0, record, start_run(opts))
     jit = time.perf_counter() - start
     start = time.perf_counter()
-    status, step = run_kernel(x, p, ctrl, reference, (cfg.dt, n, cfg.substeps), opts,
-                              (record_every, record, metrics))
+    carry = start_run(opts)
+    status, step = run_span(0, n + 1, x, p, ctrl, reference, (cfg.dt, n, cfg.substeps), opts,
+                            record_every, record, carry)
+    if status == L.STATUS_OK:
+        finish_metrics(carry[1], n, cfg.dt, metrics)
     wall = time.perf_counter() - start
     _raise_on_status(status, step, cfg.dt, x)
     metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
@@ -197,7 +203,7 @@ def kernel_inputs(cfg: SimulationConfig) -> tuple[np.ndarray, tuple, tuple, np.n
     """(plant vector, controller tuple, reference tuple, options vector) of ``cfg``, as
     ``run_kernel`` and ``closed_loop_period`` take them."""
     ctrl = cfg.controller
-    controller = (ctrl.kind, ctrl.gains_vector(), ctrl.params_vector(), ctrl.initial_state())
+    controller = (Law(ctrl.kind), ctrl.gains_vector(), ctrl.params_vector(), ctrl.initial_state())
     reference = (cfg.reference.kind, cfg.reference.to_vector())
     return cfg.params.to_vector(), controller, reference, cfg.options.to_vector()
 

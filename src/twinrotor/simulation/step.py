@@ -39,7 +39,7 @@ import math
 import numpy as np
 from numba import njit
 
-from twinrotor.control.dispatch import DIAG_SIZE, controller_step
+from twinrotor.control.dispatch import DIAG_SIZE, law_step
 from twinrotor.model import layout as P
 from twinrotor.model.jit import leaf_kernel
 from twinrotor.model.plant import rk4_step, saturate
@@ -214,14 +214,15 @@ def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bo
     """Steps 1-2 (with the rate estimate) and the delay line: the voltage (u_m, u_t,
     status) applied over period k.
 
-    ``controller`` = (kind, gains, nominal parameter vector, internal state),
-    ``reference`` = (kind, vector).
+    ``controller`` = (law, gains, nominal parameter vector, internal state) with ``law`` a
+    ``control.dispatch.Law`` (the kernels compile for its kind only), ``reference`` =
+    (kind, vector).
     """
-    kind, gains, p_ctrl, cstate = controller
+    law, gains, p_ctrl, cstate = controller
     sense(k, x, reference, dt, opts, noisy, scratch)
     estimate_rates(k, dt, opts, scratch)
-    raw_m, raw_t, status = controller_step(
-        kind, k * dt, scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF], gains, p_ctrl, cstate,
+    raw_m, raw_t, status = law_step(
+        law, k * dt, scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF], gains, p_ctrl, cstate,
         dt, scratch[SCRATCH_DIAG],
     )
     u_m, u_t = delay_and_saturate(k, raw_m, raw_t, scratch[SCRATCH_QUEUE], p[P.u_max])
