@@ -490,21 +490,12 @@ def _uptime() -> str:
     return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
 
 
-def bench_cold_cli() -> dict:
-    """The first ``twinrotor simulate`` (400 s, no plots) with an empty numba cache, wall."""
-    exe = ["twinrotor"] if _which_twinrotor() else [sys.executable, "-m", "twinrotor.cli"]
-    with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "cache")}
-        t0 = time.perf_counter()
-        subprocess.run([*exe, "simulate", "--no-plots", "--out", str(Path(tmp) / "out")],
-                       check=True, capture_output=True, env=env)
-        cold = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        subprocess.run([*exe, "simulate", "--no-plots", "--out", str(Path(tmp) / "out2")],
-                       check=True, capture_output=True, env=env)
-        warm = time.perf_counter() - t0
-    return {"command": "NUMBA_CACHE_DIR=<empty> twinrotor simulate --no-plots --out TMP",
-            "cold_s": cold, "warm_s": warm}
+def bench_cold_cli(rounds: int = 3) -> dict:
+    """The first ``twinrotor simulate`` (400 s, figures included) with an empty numba
+    cache, and a second one with that cache: median of ``rounds`` (bench_cold_start)."""
+    import bench_cold_start
+
+    return bench_cold_start.cold_start(rounds, plots=True)
 
 
 def run_goals(repeats: int) -> dict:
@@ -532,13 +523,15 @@ def run_goals(repeats: int) -> dict:
     rate = bench_gym.bench_vector(256, steps, repeats, parallel=True)
     r["vector_env_256"] = {"env_steps_per_s": rate, "steps": steps, "parallel": True}
     _log(f"  vector env N=256, prange: {rate / 1e3:.0f} k env steps/s")
+    import bench_cold_start
+
     r["cold_cli"] = bench_cold_cli()
-    _log(f"  first twinrotor simulate, empty cache: {r['cold_cli']['cold_s']:.1f} s "
-         f"(second: {r['cold_cli']['warm_s']:.1f} s)")
+    _log("  first twinrotor simulate (400 s, figures), empty cache: "
+         + bench_cold_start.describe(r["cold_cli"]))
     values = {"ratio_to_c_400s": r["c_reference"]["ratio_best"],
               "batch_1000x60s_s": b["wall_s"],
               "vector_env_256_steps_per_s": rate,
-              "cold_cli_simulate_s": r["cold_cli"]["cold_s"]}
+              "cold_cli_simulate_s": r["cold_cli"]["cold_wall_s_median"]}
     r["goals"] = {
         k: {"value": v, "goal": ISSUE15_GOALS[k],
             "met": v >= ISSUE15_GOALS[k] if k.startswith("vector") else v <= ISSUE15_GOALS[k]}
@@ -546,7 +539,8 @@ def run_goals(repeats: int) -> dict:
     r["uptime_after"] = _uptime()
     _log(f"load: {r['uptime_after']}")
     for k, g in r["goals"].items():
-        _log(f"  {k}: {g['value']:.3g} (goal {g['goal']:g}) {'met' if g['met'] else 'MISSED'}")
+        _log(f"  {k}: {g['value']:.3g} (goal {g['goal']:g}; value/goal "
+             f"{g['value'] / g['goal']:.2f}) {'met' if g['met'] else 'MISSED'}")
     return r
 
 

@@ -24,3 +24,13 @@ from __future__ import annotations
 from numba import njit
 
 leaf_kernel = njit(cache=True, error_model="numpy", _nrt=False)
+
+inline_kernel = njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+"""A leaf kernel that numba also inlines (at its IR, before typing) into every compiled
+caller: for the small kernels of the closed-loop period that take tuples of arrays or
+that the RK4 step calls four times. numba passes an array as its 7-9 fields, so a call
+taking the scratch tuple pushes ~60 values; LLVM does not inline such callees itself.
+Bit for bit the same results (the gain: docs/performance.md). Inlined into a caller
+*with* reference counting, the arrays taken out of tuples would be increfed there (2x
+slower), so the callers in the run loop are leaves too (``simulation.kernel.span_loop``,
+the rig's kernels)."""

@@ -31,7 +31,7 @@ import math
 
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import rotor_acceleration
-from twinrotor.model.jit import leaf_kernel
+from twinrotor.model.jit import inline_kernel, leaf_kernel
 from twinrotor.model.mechanical import (
     cable_and_reaction_torque,
     coriolis_matrix,
@@ -56,7 +56,7 @@ def saturate(u: float, u_max: float) -> float:
     return u
 
 
-@leaf_kernel
+@inline_kernel
 def _eq45_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_t: float,
                 u_m: float, u_t: float, p, tau_psi: float, tau_phi: float):
     """Both sides of Eq. 45 at x: (r_psi, r_phi, M11, M12, M22, omega_dot_m, omega_dot_t),
@@ -92,7 +92,7 @@ def plant_rhs(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, out)
         out[i] = d[i]
 
 
-@leaf_kernel
+@inline_kernel
 def state_derivative(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_t: float,
                      u_m: float, u_t: float, p, tau_psi: float, tau_phi: float):
     """dx/dt as a 6-tuple (the body of ``plant_rhs``, on scalars)."""
@@ -135,7 +135,7 @@ def plant_rhs_locked(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: floa
         out[i] = d[i]
 
 
-@leaf_kernel
+@inline_kernel
 def state_derivative_locked(psi: float, phi: float, dpsi: float, dphi: float, w_m: float,
                             w_t: float, u_m: float, u_t: float, p, tau_psi: float,
                             tau_phi: float, lock: int):
@@ -154,7 +154,7 @@ def state_derivative_locked(psi: float, phi: float, dpsi: float, dphi: float, w_
     return d_psi, d_phi, dd_psi, dd_phi, dw_m, dw_t
 
 
-@leaf_kernel
+@inline_kernel
 def _rhs(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, u_m: float,
          u_t: float, p, tau_psi: float, tau_phi: float, lock: int):
     if lock == LOCK_NONE:

@@ -10,11 +10,11 @@ therefore the simulator's period split at the measurement, bit for bit.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from twinrotor.config import SimulationConfig
 from twinrotor.control.dispatch import law_step
 from twinrotor.model import layout as P
+from twinrotor.model.jit import leaf_kernel
 from twinrotor.references import reference_on_grid
 from twinrotor.rig.protocol import Measurement
 from twinrotor.simulation import layout as L
@@ -35,7 +35,7 @@ from twinrotor.simulation.step import (
 )
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel  # the inlined period kernels must not meet reference counting
 def control_from_measurement(k: int, psi: float, phi: float, omega_m: float, omega_t: float,
                              controller, reference, dt: float, opts, scratch):
     """Steps 1b-2 of the loop for a measured sample k: (raw u_m, raw u_t, status).
@@ -51,7 +51,7 @@ def control_from_measurement(k: int, psi: float, phi: float, omega_m: float, ome
                            scratch[SCRATCH_DIAG])
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def plant_period(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int, opts,
                  noisy: bool, scratch):
     """The plant over period k under a commanded voltage: delay, saturation, dynamics,
@@ -62,7 +62,7 @@ def plant_period(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int,
     return a_m, a_t, status
 
 
-@njit(cache=True, error_model="numpy")
+@leaf_kernel
 def plant_sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
     sense(k, x, reference, dt, opts, noisy, scratch)
 

@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit, prange
 
 from twinrotor.model import layout as P
+from twinrotor.model.jit import leaf_kernel
 from twinrotor.simulation.layout import (
     N_METRICS,
     N_SIGNALS,
@@ -68,8 +69,19 @@ def run_span(k0, k1, x, p, controller, reference, timing, opts, record_every, re
     (k % record_every == 0) is ``record[k // record_every - ceil(k0 / record_every)]``;
     record_every = 0 records nothing. Returns (status, step) as ``run_kernel``.
     """
-    dt, n_steps, substeps = timing
     scratch, acc = carry
+    return span_loop(k0, k1, x, p, controller, reference, timing, opts, record_every, record,
+                     scratch, acc)
+
+
+@leaf_kernel
+def span_loop(k0, k1, x, p, controller, reference, timing, opts, record_every, record, scratch,
+              acc):
+    """The loop of ``run_span`` over ``closed_loop_period``, a leaf kernel (no reference
+    counting): the period's kernels are inlined into it (``model.jit.inline_kernel``), so
+    a sample makes no call that passes the scratch tuple's ~60 array fields on the stack.
+    """
+    dt, n_steps, substeps = timing
     noisy = opts[OPT_SEED] >= 0.0
     u_max = p[P.u_max]
     settle = opts[OPT_SETTLE_TIME]

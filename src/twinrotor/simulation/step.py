@@ -41,7 +41,7 @@ from numba import njit
 
 from twinrotor.control.dispatch import DIAG_SIZE, law_step
 from twinrotor.model import layout as P
-from twinrotor.model.jit import leaf_kernel
+from twinrotor.model.jit import inline_kernel, leaf_kernel
 from twinrotor.model.plant import rk4_step, saturate
 from twinrotor.references import MAX_SINES, reference_on_grid
 from twinrotor.simulation import estimators
@@ -108,7 +108,7 @@ def new_scratch(delay_steps: int):
     )
 
 
-@leaf_kernel
+@inline_kernel
 def sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
     """Step 1: the reference sample at t_k and the measured state, into ``scratch``."""
     ref_kind, ref_vec = reference
@@ -127,14 +127,14 @@ def sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
     xm[1] = quantize(xm[1], opts[OPT_QUANT_PHI])
 
 
-@leaf_kernel
+@inline_kernel
 def estimate_rates(k: int, dt: float, opts, scratch) -> None:
     """Step 1b: the rate estimate into the measured state (no-op for "exact")."""
     estimators.estimate_rates(k, scratch[SCRATCH_MEASURED], dt, opts, scratch[SCRATCH_DIAG],
                               scratch[SCRATCH_EST])
 
 
-@leaf_kernel
+@inline_kernel
 def delay_and_saturate(k: int, raw_m: float, raw_t: float, queue, u_max: float):
     """The voltage applied over period k: the command of period k - d (d = len(queue) - 1,
     0 V before the first one), saturated at +-u_max."""
@@ -148,7 +148,7 @@ def delay_and_saturate(k: int, raw_m: float, raw_t: float, queue, u_max: float):
     return saturate(queue[out, 0], u_max), saturate(queue[out, 1], u_max)
 
 
-@leaf_kernel
+@inline_kernel
 def hold(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float,
          substeps: int, work, lock: int = 0) -> None:
     """The plant over one period with the voltage held: ``substeps`` RK4 steps of h,
@@ -157,7 +157,7 @@ def hold(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float,
         rk4_step(x, u_m, u_t, p, tau_psi, tau_phi, h, work, lock)
 
 
-@leaf_kernel
+@inline_kernel
 def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int, opts,
                        noisy: bool, scratch, row, advance: bool) -> int:
     """The record row of sample k, then (if ``advance``) the plant from t_k to t_{k+1}
@@ -200,7 +200,7 @@ def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps
     return STATUS_OK
 
 
-@leaf_kernel
+@inline_kernel
 def actuate_and_advance(k: int, raw_m: float, raw_t: float, x, p, dt: float, substeps: int,
                         opts, noisy: bool, scratch, row, advance: bool) -> int:
     """Step 3 for a raw command: delay, saturation, then ``record_and_advance``."""
@@ -209,7 +209,7 @@ def actuate_and_advance(k: int, raw_m: float, raw_t: float, x, p, dt: float, sub
                               advance)
 
 
-@leaf_kernel
+@inline_kernel
 def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bool, scratch):
     """Steps 1-2 (with the rate estimate) and the delay line: the voltage (u_m, u_t,
     status) applied over period k.
@@ -229,7 +229,7 @@ def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bo
     return u_m, u_t, status
 
 
-@leaf_kernel
+@inline_kernel
 def closed_loop_period(k: int, x, p, controller, reference, dt: float, substeps: int, opts,
                        noisy: bool, scratch, row, advance: bool) -> int:
     """Period k of the closed loop with a compiled controller, in place on ``x``.
