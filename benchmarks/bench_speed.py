@@ -538,6 +538,10 @@ def run_goals(repeats: int) -> dict:
         for k, v in values.items()}
     r["uptime_after"] = _uptime()
     _log(f"load: {r['uptime_after']}")
+    _log(f"  (CPU time, less disturbed by a loaded machine: ratio to C "
+         f"{r['c_reference']['ratio_cpu_best']:.2f}x; batch {b['cpu_s']:.1f} s of CPU, "
+         f"{b['cpu_s'] / b['c_scalar_cpu_s_estimate']:.2f}x the C scalar loop's; cold start "
+         f"{r['cold_cli']['cold_cpu_s_median']:.1f} s of CPU)")
     for k, g in r["goals"].items():
         _log(f"  {k}: {g['value']:.3g} (goal {g['goal']:g}; value/goal "
              f"{g['value'] / g['goal']:.2f}) {'met' if g['met'] else 'MISSED'}")

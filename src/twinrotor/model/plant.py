@@ -98,6 +98,14 @@ def state_derivative(psi: float, phi: float, dpsi: float, dphi: float, w_m: floa
     """dx/dt as a 6-tuple (the body of ``plant_rhs``, on scalars)."""
     r_psi, r_phi, m11, m12, m22, dw_m, dw_t = _eq45_terms(psi, phi, dpsi, dphi, w_m, w_t,
                                                           u_m, u_t, p, tau_psi, tau_phi)
+    return _free_derivative(psi, phi, dpsi, dphi, r_psi, r_phi, m11, m12, m22, dw_m, dw_t, p)
+
+
+@inline_kernel
+def _free_derivative(psi: float, phi: float, dpsi: float, dphi: float, r_psi: float,
+                     r_phi: float, m11: float, m12: float, m22: float, dw_m: float,
+                     dw_t: float, p):
+    """dx/dt from the terms of Eq. 45 (``_eq45_terms``), the stops as resting contacts."""
     det = m11 * m22 - m12 * m12
     dd_psi = (m22 * r_psi - m12 * r_phi) / det
     dd_phi = (m11 * r_phi - m12 * r_psi) / det
@@ -142,6 +150,15 @@ def state_derivative_locked(psi: float, phi: float, dpsi: float, dphi: float, w_
     """dx/dt as a 6-tuple with axes pinned (the body of ``plant_rhs_locked``, on scalars)."""
     r_psi, r_phi, m11, _, m22, dw_m, dw_t = _eq45_terms(psi, phi, dpsi, dphi, w_m, w_t,
                                                         u_m, u_t, p, tau_psi, tau_phi)
+    return _locked_derivative(psi, phi, dpsi, dphi, r_psi, r_phi, m11, m22, dw_m, dw_t, p,
+                              lock)
+
+
+@inline_kernel
+def _locked_derivative(psi: float, phi: float, dpsi: float, dphi: float, r_psi: float,
+                       r_phi: float, m11: float, m22: float, dw_m: float, dw_t: float, p,
+                       lock: int):
+    """dx/dt from the terms of Eq. 45 with the axes of ``lock`` pinned."""
     d_psi, d_phi, dd_psi, dd_phi = 0.0, 0.0, 0.0, 0.0
     if lock == LOCK_PSI:
         at_phi_stop = _on_stop(phi, dphi, p[P.phi_min], p[P.phi_max])
@@ -157,9 +174,13 @@ def state_derivative_locked(psi: float, phi: float, dpsi: float, dphi: float, w_
 @inline_kernel
 def _rhs(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, u_m: float,
          u_t: float, p, tau_psi: float, tau_phi: float, lock: int):
+    """dx/dt with the lock: one evaluation of Eq. 45's terms (one inlined copy per RK4
+    stage), then the free or the locked derivative."""
+    r_psi, r_phi, m11, m12, m22, dw_m, dw_t = _eq45_terms(x0, x1, x2, x3, x4, x5, u_m, u_t,
+                                                          p, tau_psi, tau_phi)
     if lock == LOCK_NONE:
-        return state_derivative(x0, x1, x2, x3, x4, x5, u_m, u_t, p, tau_psi, tau_phi)
-    return state_derivative_locked(x0, x1, x2, x3, x4, x5, u_m, u_t, p, tau_psi, tau_phi, lock)
+        return _free_derivative(x0, x1, x2, x3, r_psi, r_phi, m11, m12, m22, dw_m, dw_t, p)
+    return _locked_derivative(x0, x1, x2, x3, r_psi, r_phi, m11, m22, dw_m, dw_t, p, lock)
 
 
 @leaf_kernel
@@ -211,20 +232,38 @@ def rk4_step(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: fl
     """One classic RK4 step of length h (s) in place on x, then the stop impacts.
 
     ``lock`` pins axes (``LOCK_*``, see ``plant_rhs_locked``). The stages live in scalars
-    (``state_derivative``); ``work`` is no longer used and stays in the signature for the
-    callers. Same operations, same order as the array form: x + (h/2) k1, x + (h/2) k2,
-    x + h k3, x + h/6 (k1 + 2 k2 + 2 k3 + k4).
+    (``_rhs``, inlined: one copy in a loop over the stages, for compile time); ``work`` is
+    no longer used and stays in the signature for the callers. Same operations, same
+    order as the array form: x + (h/2) k1, x + (h/2) k2, x + h k3,
+    x + h/6 (k1 + 2 k2 + 2 k3 + k4).
     """
     x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
     hh = 0.5 * h
-    a = _rhs(x0, x1, x2, x3, x4, x5, u_m, u_t, p, tau_psi, tau_phi, lock)
-    b = _rhs(x0 + hh * a[0], x1 + hh * a[1], x2 + hh * a[2], x3 + hh * a[3], x4 + hh * a[4],
-             x5 + hh * a[5], u_m, u_t, p, tau_psi, tau_phi, lock)
-    c = _rhs(x0 + hh * b[0], x1 + hh * b[1], x2 + hh * b[2], x3 + hh * b[3], x4 + hh * b[4],
-             x5 + hh * b[5], u_m, u_t, p, tau_psi, tau_phi, lock)
-    d = _rhs(x0 + h * c[0], x1 + h * c[1], x2 + h * c[2], x3 + h * c[3], x4 + h * c[4],
-             x5 + h * c[5], u_m, u_t, p, tau_psi, tau_phi, lock)
+    # the four stages in a loop, so that the inlined right-hand side is compiled once;
+    # s0..s5 sum k1 + 2 k2 + 2 k3 + k4 left to right, as the written-out form did
+    d0, d1, d2, d3, d4, d5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    s0, s1, s2, s3, s4, s5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for stage in range(4):
+        if stage == 0:
+            d0, d1, d2, d3, d4, d5 = _rhs(x0, x1, x2, x3, x4, x5, u_m, u_t, p, tau_psi,
+                                          tau_phi, lock)
+            s0, s1, s2, s3, s4, s5 = d0, d1, d2, d3, d4, d5
+        else:
+            f = h if stage == 3 else hh
+            d0, d1, d2, d3, d4, d5 = _rhs(x0 + f * d0, x1 + f * d1, x2 + f * d2, x3 + f * d3,
+                                          x4 + f * d4, x5 + f * d5, u_m, u_t, p, tau_psi,
+                                          tau_phi, lock)
+            w = 1.0 if stage == 3 else 2.0
+            if stage == 3:
+                s0, s1, s2, s3, s4, s5 = s0 + d0, s1 + d1, s2 + d2, s3 + d3, s4 + d4, s5 + d5
+            else:
+                s0, s1, s2 = s0 + w * d0, s1 + w * d1, s2 + w * d2
+                s3, s4, s5 = s3 + w * d3, s4 + w * d4, s5 + w * d5
     h6 = h / 6.0
-    for i in range(6):
-        x[i] += h6 * (a[i] + 2.0 * b[i] + 2.0 * c[i] + d[i])
+    x[0] += h6 * s0
+    x[1] += h6 * s1
+    x[2] += h6 * s2
+    x[3] += h6 * s3
+    x[4] += h6 * s4
+    x[5] += h6 * s5
     apply_stops(x, p)
