@@ -170,3 +170,59 @@ def test_study_files_use_the_tuning_of_the_controller_config(study) -> None:
         with (ROOT / "configs" / name).open("rb") as fh:
             tables.append(tomllib.load(fh)["controller"])
     assert tables[0] == tables[1]
+
+
+def test_reaction_zero_is_the_positive_root_of_det_b() -> None:
+    # det([E 2|omega| + K s]) built from the parameters by hand (Eqs. 48, 53), its
+    # quadratic from three samples, and numpy's roots: the positive one is the kernel's z.
+    p = Parameters()
+    for psi, om_m, om_t in [(0.6, 260.0, 150.0), (0.3, 50.0, 85.0), (0.4, -60.0, -40.0)]:
+        c = np.cos(psi)
+        e = np.array([[(p.C_Tm_pos if om_m >= 0 else p.C_Tm_neg) * p.l_m, -p.C_Rt],
+                      [-(p.C_Rm_pos if om_m >= 0 else p.C_Rm_neg) * c,
+                       (p.C_Tt_pos if om_t >= 0 else p.C_Tt_neg) * p.l_t * c]])  # fmt: skip
+        b0 = e @ np.diag([2 * abs(om_m), 2 * abs(om_t)])
+        k = np.array([[0.0, p.k_gt], [p.k_gm * c, 0.0]])
+        s = np.array([0.0, 1.0, 2.0])
+        dets = [np.linalg.det(b0 + k * si) for si in s]
+        roots = np.roots(np.polyfit(s, dets, 2))
+        expect = roots[roots.real > 0].real
+        assert len(expect) == 1
+        assert R.reaction_zero(psi, om_m, om_t, p.to_vector()) == pytest.approx(expect[0],
+                                                                                rel=1e-6)
+    # without reaction torques there is no such zero
+    free = p.with_overrides(k_gm=0.0).to_vector()
+    assert R.reaction_zero(0.3, 50.0, 85.0, free) == np.inf
+
+
+def test_schedule_factor_is_the_clamped_ratio() -> None:
+    p = Parameters().to_vector()
+    x = np.array([0.3, 0.0, 0.0, 0.0, 50.0, 85.0])
+    z = R.reaction_zero(0.3, 50.0, 85.0, p)
+    assert 2.0 < z < 6.0  # a weak-gravity plant's low-speed regime
+    for z_ref, floor, expect in [(0.0, 0.4, 1.0), (z / 0.7, 0.4, 0.7), (z / 0.1, 0.4, 0.4),
+                                 (0.5 * z, 0.4, 1.0)]:
+        g = CascadeRobustController(reaction_zero=z_ref, zero_floor=floor).gains_vector()
+        assert R.schedule_factor(x, g, p) == pytest.approx(expect, rel=1e-12)
+
+
+def test_observer_removes_a_constant_torque_with_the_schedule_at_its_floor() -> None:
+    # reaction_zero far above any z: lambda = zero_floor = 0.4 throughout, the loop 2.5 x
+    # slower; the observer (time constants 1.25 / 0.5 s) still ends on the injected torque
+    # and the law holds q* within 1 % of the paper's offset (as in the first test).
+    nom = Parameters()
+    tau = (0.02, 0.01)
+    design = CascadeRobustController(reaction_zero=1e6)
+    res, cstate = _hold(design, nom, tau, 30.0)
+    assert abs(cstate[R.D_PSI] - tau[0]) < nom.f_cpsi
+    assert abs(cstate[R.D_PHI] - tau[1]) < nom.f_cphi
+    assert abs(res["psi"][-1] - 0.3) < 0.01 * 0.0233 and abs(res["phi"][-1]) < 0.01 * 0.0773
+
+
+def test_new_keys_reject_bad_values_by_name() -> None:
+    with pytest.raises(ValueError, match="'zero_floor'"):
+        CascadeRobustController(zero_floor=0.0)
+    with pytest.raises(ValueError, match="'reaction_zero'"):
+        CascadeRobustController(reaction_zero=-1.0)
+    with pytest.raises(ValueError, match="'reaction_limit'"):
+        CascadeRobustController(reaction_limit=0.0)

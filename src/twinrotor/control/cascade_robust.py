@@ -19,7 +19,8 @@ each sample, what the nominal model gets wrong, on two levels:
    geometrically (factor 1 - a per sample) and the error obeys Eq. 63 with zero right
    side. Because the observer reads the measured Omega, not the commanded one, a
    saturated voltage does not corrupt it (no windup); d_hat is also clamped to
-   +-``torque_limit`` (N m).
+   +-``torque_limit`` (N m; 1 N m: on the weak-gravity plants of a ±10 % study, where
+   l_T1 m_T1 changes sign, the gravity torque alone is 0.2-0.25 N m off).
 2. Rotor-speed disturbance observer (one per rotor). The inner loop (Eqs. 55-56) inverts
    the nominal Eq. 9; an error in N or Gamma leaves omega != omega* in steady state, hence
    a thrust error that item 1 does not see (it reads the actual omega). The same observer
@@ -44,10 +45,32 @@ each sample, what the nominal model gets wrong, on two levels:
    smooths the steps (1e-4 V) but raises the settled pitch error of the paper run from
    0.53 to 0.71 mrad, so it is off by default.
 
+6. Schedule on the reaction-torque zero (``reaction_zero`` z_0, rad/s; 0: off). The rotor
+   reaction torques of Eq. 53 make the plant non-minimum phase: linearized at rotor speeds
+   (omega_m, omega_t), a rotor-speed change dw gives the torque [E 2|omega| + K s] dw,
+   K = [[0, k_gt], [k_gm cos psi, 0]], whose determinant has a right-half-plane root z
+   (``reaction_zero``) that falls as sqrt(|omega_m| |omega_t|): 8-10 rad/s on the nominal
+   plant at psi* = 0.6 rad, 3-4 rad/s when a weak-gravity plant runs both rotors at
+   50-100 rad/s, and 0 at every rotor reversal. No feedback can move that zero, and a
+   loop whose bandwidth reaches it goes unstable (the 0.9 Hz rotor oscillation of those
+   plants). Each sample, lambda = clamp(z / z_0, ``zero_floor``, 1) with z at the measured
+   psi and rotor speeds; the outer loop uses lambda K_D^m and lambda^2 K_P^m (its poles
+   times lambda) and the torque observers' time constants are divided by lambda.
+7. Reaction-torque feed-forward (``reaction_feedforward``; needs ``feedforward``): Eq. 61
+   gets the reaction torques T(q, omega_dot*) of Eq. 53 of the feed-forward's omega_dot*
+   (item 4, the nominal plant along the reference). Without it, a rotor that speeds up or
+   slows down along the reference leaves an unmodelled torque k_gm cos psi omega_dot_m on
+   yaw (k_gt omega_dot_t on pitch) that the observers, which model it, never remove: 1-6
+   mrad of yaw offset. Pure feed-forward, so the loop's stability is unchanged. Each
+   torque is clamped to +-``reaction_limit`` (N m): the slow reference needs under 1e-3 N m,
+   while a 0.5 s step asks for 0.02 N m that only lengthens the saturation (0.97 s instead
+   of 0.84 s on step-phi).
+
 Gains vector: the cascade's six (kp_e, kd_m, kp_m pairs), then the pairs observer_time,
 rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_limit, the
-feed-forward flag, the error_limit pair and coulomb_band (``GAINS_SIZE`` entries, indices
-below). ``error_limit`` (rad): K_P^m of Eq. 62 acts on e_q clamped to +-error_limit (a
+feed-forward flag, the error_limit pair, coulomb_band, reaction_zero, zero_floor, the
+reaction_feedforward flag and reaction_limit (``GAINS_SIZE`` entries, indices below).
+``error_limit`` (rad): K_P^m of Eq. 62 acts on e_q clamped to +-error_limit (a
 saturated PD): large initial errors then ask for a bounded acceleration instead of driving
 both rotors into a saturated limit cycle.
 
@@ -66,7 +89,14 @@ import math
 import numpy as np
 from numba import njit
 
-from twinrotor.control.cascade import KP_M_PHI, KP_M_PSI, inner_loop, mechanical_demand
+from twinrotor.control.cascade import (
+    KD_M_PHI,
+    KD_M_PSI,
+    KP_M_PHI,
+    KP_M_PSI,
+    inner_loop,
+    mechanical_demand,
+)
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import gamma_terms
 from twinrotor.model.inverse import signed_sqrt, solve_rotor_thrusts
@@ -82,8 +112,8 @@ from twinrotor.model.mechanical import (
 # gains vector (after the cascade's six entries, see cascade.KP_E_M ...)
 T_OBS_PSI, T_OBS_PHI, T_ROT_M, T_ROT_T, KI_PSI, KI_PHI, AW_PSI, AW_PHI = range(6, 14)
 TORQUE_LIMIT, ROTOR_LIMIT, INTEGRAL_LIMIT, FEEDFORWARD, ELIM_PSI, ELIM_PHI = range(14, 20)
-COULOMB_BAND = 20
-GAINS_SIZE = 21
+COULOMB_BAND, ZERO_REF, ZERO_FLOOR, REACTION_FF, REACTION_LIMIT = range(20, 25)
+GAINS_SIZE = 25
 
 # cstate slots
 D_PSI, D_PHI, DE_M, DE_T, Z_PSI, Z_PHI = range(6)
@@ -148,15 +178,16 @@ def lumped_torque(q_prev, dq_now, dt: float, om_m: float, om_t: float, dom_m: fl
 
 
 @njit(cache=True, error_model="numpy")
-def _update_observers(x, gains, p, cstate, dt: float) -> None:
-    """Items 1-2: one low-pass step of each observer from the last period's data."""
+def _update_observers(x, gains, p, cstate, dt: float, lam: float) -> None:
+    """Items 1-2: one low-pass step of each observer from the last period's data; the
+    torque observers' time constants are divided by ``lam`` (item 6)."""
     q_prev = cstate[PSI_PREV:PSI_PREV + 4]
     dom_m = (x[4] - cstate[OMM_PREV]) / dt
     dom_t = (x[5] - cstate[OMT_PREV]) / dt
     raw_psi, raw_phi = lumped_torque(q_prev, x[2:4], dt, cstate[OMM_PREV], cstate[OMT_PREV],
                                      dom_m, dom_t, p, gains[COULOMB_BAND])
-    _lowpass(cstate, D_PSI, raw_psi, gains[T_OBS_PSI], gains[TORQUE_LIMIT], dt)
-    _lowpass(cstate, D_PHI, raw_phi, gains[T_OBS_PHI], gains[TORQUE_LIMIT], dt)
+    _lowpass(cstate, D_PSI, raw_psi, gains[T_OBS_PSI] / lam, gains[TORQUE_LIMIT], dt)
+    _lowpass(cstate, D_PHI, raw_phi, gains[T_OBS_PHI] / lam, gains[TORQUE_LIMIT], dt)
     g_m, g_t = gamma_terms(cstate[OMM_PREV], cstate[OMT_PREV], p)
     raw_m = dom_m - p[P.n_m] * cstate[UM_PREV] - g_m
     raw_t = dom_t - p[P.n_t] * cstate[UT_PREV] - g_t
@@ -183,6 +214,39 @@ def _feedforward(x, ref, gains, p, cstate, dt: float):
     return ff_m, ff_t
 
 
+@njit(cache=True, error_model="numpy")
+def reaction_zero(psi: float, om_m: float, om_t: float, p) -> float:
+    """The right-half-plane zero of the rotor reaction torques (item 6), rad/s.
+
+    Linearized at rotor speeds (om_m, om_t), the torque of a rotor-speed change is
+    B(s) dw = [B0 + K s] dw, B0 = E(q) diag(2|omega_m|, 2|omega_t|) (Eq. 48) and
+    K = [[0, k_gt], [k_gm cos psi, 0]] (Eq. 53): det B(s) = det B0 - b s - k_gt k_gm cos psi
+    s^2 with b = B0_12 k_gm cos psi + B0_21 k_gt, whose positive root is returned (inf when
+    k_gt k_gm cos psi <= 0: no such zero). It falls as sqrt(|omega_m| |omega_t|).
+    """
+    c = math.cos(psi)
+    e11, e12, e21, e22 = input_matrix(c, om_m >= 0.0, om_t >= 0.0, p)
+    b11, b21 = 2.0 * abs(om_m) * e11, 2.0 * abs(om_m) * e21
+    b12, b22 = 2.0 * abs(om_t) * e12, 2.0 * abs(om_t) * e22
+    k12, k21 = p[P.k_gt], p[P.k_gm] * c
+    cc = k12 * k21
+    if cc <= 0.0:
+        return math.inf
+    det0 = b11 * b22 - b12 * b21
+    b = b12 * k21 + b21 * k12
+    return (-b + math.sqrt(max(b * b + 4.0 * cc * det0, 0.0))) / (2.0 * cc)
+
+
+@njit(cache=True, error_model="numpy")
+def schedule_factor(x, gains, p) -> float:
+    """lambda = clamp(z / zero_ref, zero_floor, 1) (item 6); 1 when zero_ref is 0."""
+    z_ref = gains[ZERO_REF]
+    if z_ref <= 0.0:
+        return 1.0
+    z = reaction_zero(x[0], x[4], x[5], p)
+    return min(1.0, max(gains[ZERO_FLOOR], z / z_ref))
+
+
 @njit(cache=True, error_model="numpy", _nrt=True)  # allocates (_feedforward)
 def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
     """Eqs. 55-64 with the observers, integrators and feed-forward of the module
@@ -190,11 +254,17 @@ def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
 
     ``diag`` receives [omega_m*, omega_t*, gamma_psi, gamma_phi].
     """
+    lam = schedule_factor(x, gains, p)
     if cstate[STARTED] != 0.0:
-        _update_observers(x, gains, p, cstate, dt)
+        _update_observers(x, gains, p, cstate, dt, lam)
     e_psi, e_phi = x[0] - ref[0], x[1] - ref[1]
-    x_psi = gains[KP_M_PSI] * (e_psi - _clamp(e_psi, gains[ELIM_PSI]))
-    x_phi = gains[KP_M_PHI] * (e_phi - _clamp(e_phi, gains[ELIM_PHI]))
+    # gamma_m = q_ddot* - lam K_D (q_dot - q_dot*) - lam^2 K_P clamp(e_q) (item 6), written
+    # as the extra term of mechanical_demand, which applies K_D and K_P unscaled
+    l2 = lam * lam
+    x_psi = gains[KP_M_PSI] * (e_psi - l2 * _clamp(e_psi, gains[ELIM_PSI])) + (
+        1.0 - lam) * gains[KD_M_PSI] * (x[2] - ref[2])
+    x_phi = gains[KP_M_PHI] * (e_phi - l2 * _clamp(e_phi, gains[ELIM_PHI])) + (
+        1.0 - lam) * gains[KD_M_PHI] * (x[3] - ref[3])
     w_psi, w_phi, g_psi, g_phi = mechanical_demand(
         x, ref, gains, p, x_psi - gains[KI_PSI] * cstate[Z_PSI],
         x_phi - gains[KI_PHI] * cstate[Z_PHI],
@@ -203,13 +273,16 @@ def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
     if band > 0.0:
         w_psi += p[P.f_cpsi] * (smooth_sign(x[2], band) - _sign(x[2]))
         w_phi += p[P.f_cphi] * (smooth_sign(x[3], band) - _sign(x[3]))
+    ff_m, ff_t = 0.0, 0.0
+    if gains[FEEDFORWARD] != 0.0:
+        ff_m, ff_t = _feedforward(x, ref, gains, p, cstate, dt)
+        if gains[REACTION_FF] != 0.0:  # item 7: T(q, omega_dot*) of Eq. 53 along the reference
+            w_psi -= _clamp(p[P.k_gt] * ff_t, gains[REACTION_LIMIT])
+            w_phi -= _clamp(p[P.k_gm] * math.cos(x[0]) * ff_m, gains[REACTION_LIMIT])
     om_m, om_t, status = solve_rotor_thrusts(
         x[0], w_psi - cstate[D_PSI], w_phi - cstate[D_PHI], x[4], x[5], p
     )
     w_m_ref, w_t_ref = signed_sqrt(om_m), signed_sqrt(om_t)
-    ff_m, ff_t = 0.0, 0.0
-    if gains[FEEDFORWARD] != 0.0:
-        ff_m, ff_t = _feedforward(x, ref, gains, p, cstate, dt)
     u_m, u_t = inner_loop(x[4], x[5], w_m_ref, w_t_ref, gains, p,
                           ff_m - cstate[DE_M], ff_t - cstate[DE_T])  # fmt: skip
     u_max = p[P.u_max]

@@ -249,7 +249,7 @@ class CascadeRobustController(CascadeController):
                               "1/s^3")] = (0.0, 0.0)
     aw_gain: Annotated[Pair, key("back-calculation gain of the integrator", "V/rad")] = (1.0,
                                                                                        1.0)
-    torque_limit: Annotated[float, key("clamp of the torque estimates", "N m", gt=0)] = 0.2
+    torque_limit: Annotated[float, key("clamp of the torque estimates", "N m", gt=0)] = 1.0
     rotor_limit: Annotated[float, key("clamp of the rotor-acceleration estimates", "rad/s^2",
                                       gt=0)] = 2000.0
     integral_limit: Annotated[float, key("clamp of the error integrals", "rad s", gt=0)] = 0.5
@@ -259,6 +259,15 @@ class CascadeRobustController(CascadeController):
                                                                                            0.2)
     coulomb_band: Annotated[float, key("smoothing of sgn(q_dot) in D (0: as printed)", "rad/s",
                                        ge=0)] = 0.0
+    reaction_feedforward: Annotated[bool, key("add the rotor reaction torques of the "
+                                              "feed-forward's omega_dot* to Eq. 61")] = True
+    reaction_limit: Annotated[float, key("clamp of each reaction torque of that feed-forward",
+                                         "N m", gt=0)] = 0.002
+    reaction_zero: Annotated[float, key("slow the outer loops and torque observers by "
+                                        "z / reaction_zero while the reaction-torque zero z is "
+                                        "below it (0: off)", "rad/s", ge=0)] = 6.0
+    zero_floor: Annotated[float, key("smallest slow-down factor of that schedule", gt=0,
+                                     le=1)] = 0.4
     kind = dispatch.CASCADE_ROBUST
     name = "cascade-robust"
 
@@ -271,16 +280,27 @@ class CascadeRobustController(CascadeController):
         if not (np.isfinite(float(self.coulomb_band)) and float(self.coulomb_band) >= 0.0):
             raise ValueError(f"'coulomb_band' must be >= 0 and finite, got {self.coulomb_band!r}")
         object.__setattr__(self, "coulomb_band", float(self.coulomb_band))
-        for name in ("torque_limit", "rotor_limit", "integral_limit"):
+        for name in ("torque_limit", "rotor_limit", "integral_limit", "reaction_limit"):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
         object.__setattr__(self, "feedforward", _flag(self.feedforward, "feedforward"))
+        object.__setattr__(self, "reaction_feedforward",
+                           _flag(self.reaction_feedforward, "reaction_feedforward"))
+        zero = float(self.reaction_zero)
+        if not (np.isfinite(zero) and zero >= 0.0):
+            raise ValueError(f"'reaction_zero' must be >= 0 and finite, got {self.reaction_zero!r}")
+        floor = float(self.zero_floor)
+        if not 0.0 < floor <= 1.0:
+            raise ValueError(f"'zero_floor' must be in (0, 1], got {self.zero_floor!r}")
+        object.__setattr__(self, "reaction_zero", zero)
+        object.__setattr__(self, "zero_floor", floor)
         _check_hurwitz(self.ki_m, self.kd_m, self.kp_m)
 
     def gains_vector(self) -> np.ndarray:
         g = [*super().gains_vector(), *self.observer_time, *self.rotor_observer_time,
              *self.ki_m, *self.aw_gain, self.torque_limit, self.rotor_limit,
              self.integral_limit, float(self.feedforward), *self.error_limit,
-             self.coulomb_band]  # fmt: skip
+             self.coulomb_band, self.reaction_zero, self.zero_floor,
+             float(self.reaction_feedforward), self.reaction_limit]  # fmt: skip
         return np.array(g, dtype=np.float64)
 
 
