@@ -238,7 +238,11 @@ class CascadeRobustController(CascadeController):
     ``torque_limit`` (N m), ``rotor_limit`` (rad/s^2), ``integral_limit`` (rad s): clamps
     of the estimates and integrals; ``feedforward``: omega_dot* along the reference;
     ``error_limit`` (rad): clamp of e_q under K_P^m (saturated PD); ``coulomb_band``
-    (rad/s): smoothing of sgn(q_dot) in D (0: as printed).
+    (rad/s): smoothing of sgn(q_dot) in D (0: as printed); ``reaction_feedforward``: the
+    rotor reaction torques of the feed-forward's omega_dot* in Eq. 61, each clamped to
+    +-``reaction_limit`` (N m); ``reaction_zero`` (rad/s, 0: off) and ``zero_floor``: the
+    outer loop and torque observers slowed by clamp(z / reaction_zero, zero_floor, 1), z
+    the reaction-torque zero at the measured rotor speeds (items 6-7 of the module).
     """
 
     observer_time: Annotated[Pair, key("lumped-torque observer time constant [pitch, yaw] "
