@@ -49,11 +49,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.signal import savgol_filter
 
 from twinrotor.control.dispatch import PROGRAM, STATE_SIZE
 from twinrotor.identify.data import Log
 from twinrotor.identify.lumps import LUMPS, apply_lumps
-from twinrotor.identify.prefit import equation_error
+from twinrotor.identify.prefit import WINDOW, equation_error
 from twinrotor.model.plant import LOCKS
 from twinrotor.parameters import ParameterError, Parameters
 from twinrotor.references import PaperReference
@@ -65,7 +66,6 @@ __all__ = ["StageFit", "fit_experiment", "noise_level", "simulate_log"]
 CHANNEL_COLUMN = {"psi": L.COL_STATE, "phi": L.COL_STATE + 1,
                   "omega_m": L.COL_STATE + 4, "omega_t": L.COL_STATE + 5}
 Z95 = 1.959963984540054
-MAX_STEP = 5e-3  # s, the longest RK4 step of a decimated log's simulation
 BOUND = 10.0  # every lump stays within [base / BOUND, base * BOUND]
 
 
@@ -116,19 +116,21 @@ def _initial_state(log: Log, offsets: dict[str, float]) -> np.ndarray:
 
 
 def decimated(log: Log, factors: tuple[int, ...] = (10, 5, 2)) -> Log:
-    """``log`` on a grid q times coarser (the largest q of ``factors`` over whose blocks
-    of q samples both voltages are constant, so the coarse zero-order hold replays them
-    exactly), or ``log`` itself. The model is smooth between voltage changes and an
-    RK4 step of up to ``MAX_STEP`` stays far below its time constants, so the fit
-    simulates several times fewer steps for a negligible integration error (the beam's
-    Coulomb friction switches sign within a step: the bound keeps that error small)."""
+    """``log`` recorded q times less often (the largest q of ``factors`` over whose blocks
+    of q samples both voltages are constant, so the zero-order hold on the coarse grid
+    replays them exactly), or ``log`` itself. The RK4 step stays the log's own
+    (dt / substeps): the simulation is the same, only every q-th sample is compared.
+
+    A coarser step is not harmless. The beam's Coulomb friction switches sign inside a
+    step, an O(h) error at each reversal; with 5 ms steps on 1 ms logs it reached 1e-3 rad
+    (twice the encoder's quantization noise) and biased g_c, g_s by 4-6 standard
+    deviations (seed 1037): that, not the friction model, was the pitch-swing lumps'
+    under-coverage."""
     u = np.column_stack([log.data["u_m"], log.data["u_t"]])[:-1]
     for q in factors:
         if log.n_steps % q == 0 and np.all(u.reshape(-1, q, 2) == u[::q, None, :]):
-            step = log.dt / log.substeps
-            per_step = min(q, max(1, round(MAX_STEP / step)))
             return dataclasses.replace(log, data={k: v[::q] for k, v in log.data.items()},
-                                       dt=log.dt * q, substeps=log.substeps * q // per_step)
+                                       dt=log.dt * q, substeps=log.substeps * q)
     return log
 
 
@@ -137,9 +139,16 @@ def simulate_log(log: Log, pvecs: np.ndarray, x0s: np.ndarray, n_steps: int | No
     """Records (runs, n_steps + 1, N_SIGNALS) of the log's voltages replayed on each plant
     vector of ``pvecs`` from each initial state of ``x0s``, with the log's lock."""
     n = log.n_steps if n_steps is None else n_steps
-    runs = pvecs.shape[0]
     u = np.column_stack([log.data["u_m"], log.data["u_t"]])
-    gains = np.ascontiguousarray(np.broadcast_to(u.T.ravel(), (runs, 2 * u.shape[0])))
+    return replay(np.broadcast_to(u, (pvecs.shape[0], *u.shape)), pvecs, x0s, log, n)
+
+
+def replay(u: np.ndarray, pvecs: np.ndarray, x0s: np.ndarray, log: Log, n: int) -> np.ndarray:
+    """Records (runs, n + 1, N_SIGNALS) of run i replaying the voltages ``u[i]`` ((m, 2),
+    m >= n + 1, zero-order hold on the log's grid) on plant ``pvecs[i]`` from ``x0s[i]``,
+    with the log's lock, substeps and no sensor model; NaN for a diverged run."""
+    runs = pvecs.shape[0]
+    gains = np.ascontiguousarray(np.swapaxes(u, 1, 2).reshape(runs, -1))
     opts = np.zeros((runs, L.N_OPTIONS))
     opts[:, L.OPT_SEED] = -1.0
     opts[:, L.OPT_LOCK] = LOCKS[log.lock]
@@ -166,8 +175,43 @@ class _Problem:
                       for log in logs]  # on the full grid: the noise of one sample
         self.logs, self.base, self.held, self.names, self.nuisance = (
             [decimated(log) for log in logs], base, held, names, nuisance)
+        self.full_logs = logs
         self.scale = np.array([held[n] for n in names])
         self.horizon = [log.n_steps for log in self.logs]
+        self.shoot = False  # True: residuals of the multiple-shooting segments
+        self._segments: list[tuple[int, np.ndarray, np.ndarray, dict]] | None = None
+
+    def segments_of_logs(self) -> list[tuple[int, np.ndarray, np.ndarray, dict]]:
+        """Per log, the multiple-shooting segments: (length S in samples, initial states
+        (n_seg, 6), voltages (n_seg, S + 1, 2), {channel: measured (n_seg, S + 1)}).
+
+        Segment j starts at sample j S from the state the data give: the angles and
+        rates of the Savitzky-Golay filter of the encoder signals (``prefit.WINDOW``),
+        the rotor speeds of the voltages replayed through the fitted rotor model."""
+        if self._segments is not None:
+            return self._segments
+        p = apply_lumps(self.base, self.held).to_vector()[None, :]
+        self._segments = []
+        for full, log in zip(self.full_logs, self.logs, strict=True):
+            q = round(log.dt / full.dt)
+            size = max(2, round(SEGMENT / log.dt))
+            starts = size * np.arange(max(1, log.n_steps // size))
+            rotors = simulate_log(log, p, _initial_state(log, {})[None, :])[0]
+            x0 = np.zeros((starts.size, 6))
+            x0[:, 4] = rotors[starts, CHANNEL_COLUMN["omega_m"]]
+            x0[:, 5] = rotors[starts, CHANNEL_COLUMN["omega_t"]]
+            window = max(5, round(WINDOW / full.dt) | 1)
+            for i, c in enumerate(("psi", "phi")):
+                y = full.data[c]
+                x0[:, i] = savgol_filter(y, window, 3, mode="interp")[starts * q]
+                x0[:, 2 + i] = savgol_filter(y, window, 3, deriv=1, delta=full.dt,
+                                             mode="interp")[starts * q]
+            index = starts[:, None] + np.arange(size + 1)[None, :]
+            index = np.minimum(index, log.n_steps)
+            u = np.column_stack([log.data["u_m"], log.data["u_t"]])
+            self._segments.append((size, x0, u[index], {c: log.data[c][index] for c in
+                                                          log.experiment.channels}))
+        return self._segments
 
     def vectors(self, theta: np.ndarray, held: dict[str, float] | None = None
                 ) -> tuple[np.ndarray, list[dict[str, float]]]:
@@ -187,6 +231,8 @@ class _Problem:
         helds = [None] * len(thetas) if helds is None else helds
         built = [self.vectors(th, h) for th, h in zip(thetas, helds, strict=True)]
         pv = np.array([b[0] for b in built])
+        if self.shoot:
+            return self._shooting_residuals(pv)
         out = []
         for i, log in enumerate(self.logs):
             x0s = np.array([_initial_state(log, b[1][i]) for b in built])
@@ -195,6 +241,19 @@ class _Problem:
             for c in log.experiment.channels:
                 meas = log.data[c][: n + 1]
                 out.append((rec[:, :, CHANNEL_COLUMN[c]] - meas) / self.sigma[i][c])
+        return np.concatenate(out, axis=1)
+
+    def _shooting_residuals(self, pv: np.ndarray) -> np.ndarray:
+        """Residuals (points, N) of every segment simulated from its data-given state."""
+        points, out = pv.shape[0], []
+        for i, log in enumerate(self.logs):
+            size, x0, u, meas = self.segments_of_logs()[i]
+            n_seg = x0.shape[0]
+            rec = replay(np.tile(u, (points, 1, 1)), np.repeat(pv, n_seg, axis=0),
+                         np.tile(x0, (points, 1)), log, size)
+            for c in log.experiment.channels:
+                sim = rec[:, :, CHANNEL_COLUMN[c]].reshape(points, n_seg, size + 1)
+                out.append(((sim - meas[c][None]) / self.sigma[i][c]).reshape(points, -1))
         return np.concatenate(out, axis=1)
 
     def segments(self) -> list[int]:
@@ -224,6 +283,7 @@ class _Problem:
         return ((r[1:] - r[0]) / np.array(steps)[:, None]).T
 
 
+SEGMENT = 2.0  # s, the multiple-shooting segments of the first pass (``_Problem.shoot``)
 EXCITED = 0.1  # a lump is fitted on a short horizon if its column there is >= this share
 #                of its column over the whole log
 
@@ -261,19 +321,22 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
     lower = np.r_[np.full(len(names), 1.0 / BOUND), np.full(len(nuisance), -0.01)]
     upper = np.r_[np.full(len(names), BOUND), np.full(len(nuisance), 0.01)]
     longest = max(log.duration for log in logs)
-    horizons = [longest] if exp.name == "rotors" else [
-        *[h for h in (5.0, 15.0) if h < longest], longest]
+    shoot = exp.name != "rotors"  # the rotor logs' cost has no far minima
+    horizons = [*[h for h in (15.0,) if shoot and h < longest], longest]
     nfev = 0
     x_scale = np.r_[np.ones(len(names)), np.full(len(nuisance), 1e-3)]
-    full = None
-    for i, h in enumerate(horizons):
-        if i == 0:
-            theta = _start(problem, logs, base, held, names, theta, lower, upper)
-            start = theta.copy()
-            if len(horizons) > 1:
-                full = np.linalg.norm(problem.jac(theta), axis=0)
+    problem.shoot = shoot
+    theta = _start(problem, logs, base, held, names, theta, lower, upper)
+    start = theta.copy()
+    if shoot:  # multiple shooting: segments from the data's states, the lumps only
+        free = np.r_[np.ones(len(names), dtype=bool), np.zeros(len(nuisance), dtype=bool)]
+        theta, n = _solve(problem, theta, free, lower, upper, x_scale)
+        nfev += n
+        problem.shoot = False
+    full = np.linalg.norm(problem.jac(theta), axis=0) if len(horizons) > 1 else None
+    for h in horizons:
         problem.horizon = [min(log.n_steps, round(h / log.dt)) for log in problem.logs]
-        if i > 0:  # never continue from a point the start beats on this horizon
+        if shoot:  # never continue from a point the start beats on this horizon
             costs = [float(np.sum(problem.fun(th) ** 2)) for th in (theta, start)]
             theta = theta if costs[0] <= costs[1] else start
         free = np.ones(theta.size, dtype=bool)
@@ -283,11 +346,8 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
             # move it anywhere, and the next horizon would start in a far minimum
             free[: len(names)] = (np.linalg.norm(problem.jac(theta), axis=0)
                                   >= EXCITED * full)[: len(names)]
-        sub = _Sub(problem, theta, free)
-        sol = least_squares(sub.fun, theta[free], jac=sub.jac,
-                            bounds=(lower[free], upper[free]), x_scale=x_scale[free],
-                            method="trf", xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=40)
-        theta, nfev = sub.full(sol.x), nfev + sol.nfev
+        theta, n = _solve(problem, theta, free, lower, upper, x_scale)
+        nfev += n
     jac = problem.jac(theta)
     resid = problem.fun(theta)
     n_res, n_par = resid.size, theta.size
@@ -312,6 +372,16 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
                     {f"{logs[i].path}:{n}": float(theta[k + j]) for j, (i, n) in
                      enumerate(nuisance)}, condition, n_res, s2, nfev, list(prior_names),
                     cross)
+
+
+def _solve(problem: _Problem, theta: np.ndarray, free: np.ndarray, lower: np.ndarray,
+           upper: np.ndarray, x_scale: np.ndarray) -> tuple[np.ndarray, int]:
+    """``least_squares`` over the entries ``free`` of theta; (the new theta, nfev)."""
+    sub = _Sub(problem, theta, free)
+    sol = least_squares(sub.fun, theta[free], jac=sub.jac, bounds=(lower[free], upper[free]),
+                        x_scale=x_scale[free], method="trf", xtol=1e-6, ftol=1e-8, gtol=1e-8,
+                        max_nfev=40)
+    return sub.full(sol.x), sol.nfev
 
 
 def _start(problem: _Problem, logs: list[Log], base: Parameters, held: dict[str, float],
