@@ -7,8 +7,9 @@ Run:  python benchmarks/bench_identify.py --seeds 50 --workers 2          (cover
 
 Synthetic rigs: the ``paper`` preset with every lumped coefficient scaled by its own
 factor in [0.8, 1.2] (``tests/test_identify.synthetic_rig``, seeds 1001, 1002, ...),
-logs of the four experiments with 4096-count encoders and 1 rad/s tacho noise, no
-rates. Per seed: identify from the four logs; the relative error of every lump and
+logs of the four open-loop experiments (rotors, pitch-swing, pitch-thrust, yaw; with
+``--extra`` also yaw-free and coupled) with 4096-count encoders and 1 rad/s tacho noise,
+no rates. Per seed: identify from the four logs; the relative error of every lump and
 whether its 95 % interval holds the truth; the time of each stage (a stage fits one
 60-90 s log). With ``--loop``: the paper's cascade on the paper scenario (60 s) on the
 rig, with the nominal model and then the identified model as the controller's model;
@@ -41,15 +42,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 ROTOR_TOL, TOL = 0.01, 0.03
 
 
-def one_seed(seed: int, loop: bool) -> dict:
+def one_seed(seed: int, loop: bool, extra: bool = False) -> dict:
     import twinrotor as tr
-    from test_identify import record, synthetic_rig
-    from twinrotor.identify.experiments import EXPERIMENTS
+    from test_identify import FOUR, record, synthetic_rig
     from twinrotor.identify.lumps import LUMPS
 
     rig, truth = synthetic_rig(seed)
+    names = [*FOUR, *(("yaw-free", "coupled") if extra else ())]
     with tempfile.TemporaryDirectory() as tmp:
-        logs = [record(name, rig, Path(tmp), seed) for name in EXPERIMENTS]
+        logs = [record(name, rig, Path(tmp), seed) for name in names]
         start = time.perf_counter()
         result = tr.identify(logs)
         wall = time.perf_counter() - start
@@ -81,7 +82,7 @@ def within_band(rig, model) -> bool:
     return bool(np.all(e < 0.01))
 
 
-def _worker(args: tuple[int, bool]) -> dict:
+def _worker(args: tuple[int, bool, bool]) -> dict:
     return one_seed(*args)
 
 
@@ -125,6 +126,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=0, help="rigs 1001 .. 1000 + SEEDS")
     ap.add_argument("--loop", action="store_true", help="also close the loop on each rig")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--extra", action="store_true",
+                    help="also record and fit the yaw-free and coupled experiments")
     ap.add_argument("--speed", type=int, default=0, help="time one 60 s log N times")
     ap.add_argument("--out", type=Path,
                     default=Path(__file__).parent / "results" / "identify.jsonl")
@@ -146,9 +149,9 @@ def main() -> None:
         if args.workers > 1:
             os.environ.setdefault("NUMBA_NUM_THREADS", "1")
             pool = ProcessPoolExecutor(args.workers)
-            results = pool.map(_worker, [(s, args.loop) for s in todo])
+            results = pool.map(_worker, [(s, args.loop, args.extra) for s in todo])
         else:
-            results = (one_seed(s, args.loop) for s in todo)
+            results = (one_seed(s, args.loop, args.extra) for s in todo)
         for row in results:
             done[row["seed"]] = row
             fh.write(json.dumps(row) + "\n")
@@ -158,6 +161,8 @@ def main() -> None:
                   + (f", within: nominal {row['within_nominal']}, identified "
                      f"{row['within_identified']}" if "within_nominal" in row else ""),
                   flush=True)
+    if args.workers > 1:
+        pool.shutdown()
     rows = [done[s] for s in range(1001, 1001 + args.seeds) if s in done]
     out = summarise(rows) | {"load_end": os.getloadavg()}
     args.out.with_suffix(".json").write_text(json.dumps(out, indent=2) + "\n")

@@ -15,6 +15,9 @@ from twinrotor.identify.experiments import EXPERIMENTS, write_experiment
 from twinrotor.identify.lumps import LUMPS, apply_lumps, lumps_of
 from twinrotor.output import write_result
 
+#: the four open-loop experiments that determine every lump (the acceptance's setup)
+FOUR = ("rotors", "pitch-swing", "pitch-thrust", "yaw")
+
 
 def synthetic_rig(seed: int) -> tuple[tr.Parameters, dict[str, float]]:
     """The paper preset with every identifiable lump scaled by its own factor in [0.8, 1.2]."""
@@ -59,15 +62,19 @@ def test_lump_rule_gives_back_the_lumps_and_a_physical_set():
 
 @pytest.mark.parametrize("name", list(EXPERIMENTS))
 def test_experiment_programs_stay_within_limits_and_off_the_stops(tmp_path, name):
-    write_experiment(name, tmp_path)
-    program = pd.read_csv(tmp_path / "program.csv")
-    assert np.abs(program[["u_m", "u_t"]].to_numpy()).max() <= 2.5
+    files = write_experiment(name, tmp_path)
     cfg = tr.load_config(tmp_path / "run.toml")
+    if EXPERIMENTS[name].program is not None:
+        program = pd.read_csv(tmp_path / "program.csv")
+        assert np.abs(program[["u_m", "u_t"]].to_numpy()).max() <= 2.5
+    else:  # closed loop (coupled): no program, the controller's own voltages
+        assert [f.name for f in files] == ["run.toml"] and cfg.controller.name == "pid"
     assert cfg.options.record == "measured" and cfg.options.lock == EXPERIMENTS[name].lock
     assert cfg.options.resolution_psi == pytest.approx(2 * math.pi / 4096)
     r = tr.simulate(dataclasses.replace(cfg, options=dataclasses.replace(cfg.options,
                                                                          record="true")))
     p = cfg.params
+    assert max(np.abs(r["u_m"]).max(), np.abs(r["u_t"]).max()) <= p.u_max
     margin = 0.02
     assert p.psi_min + margin < r["psi"].min() and r["psi"].max() < p.psi_max - margin
     assert p.phi_min + margin < r["phi"].min() and r["phi"].max() < p.phi_max - margin
@@ -80,7 +87,7 @@ def recovered(tmp_path_factory):
     for seed in (101, 102, 103):
         folder = tmp_path_factory.mktemp(f"rig{seed}")
         rig, truth = synthetic_rig(seed)
-        logs = [record(name, rig, folder, seed) for name in EXPERIMENTS]
+        logs = [record(name, rig, folder, seed) for name in FOUR]
         out.append((truth, tr.identify(logs)))
     return out
 
@@ -227,16 +234,41 @@ def _true_lumps_but(truth: dict[str, float], experiment: str) -> tr.Parameters:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("seed", "name"), [(1004, "pitch-swing"), (1002, "yaw")])
+@pytest.mark.parametrize(("seed", "name"), [(1004, "pitch-swing"), (1029, "pitch-thrust"),
+                                            (1024, "yaw")])
 def test_stages_that_once_ended_in_a_far_minimum_recover(tmp_path, seed, name):
-    """Seed 1004's swing (v_psi was -79 %) and seed 1002's yaw (every lump 10-80 times too
-    large) from the base values, before the equation-error start: now within 3 %. The
-    other lumps are the rig's, so that the stage is tested alone."""
+    """Seed 1004's swing (v_psi was -79 %) from the base values, before the
+    equation-error start; seed 1029's pitch thrust (r_t was -82 %) and seed 1024's yaw
+    (c_phi -68 %) from the equation-error start, before the multiple-shooting pass: now
+    within 3 %. The other lumps are the rig's, so that the stage is tested alone."""
     rig, truth = synthetic_rig(seed)
     log = record(name, rig, tmp_path, seed)
     result = tr.identify([log], base=_true_lumps_but(truth, name))
     for lump in EXPERIMENTS[name].lumps:
         assert result.lumps[lump] == pytest.approx(truth[lump], rel=0.03), lump
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["yaw-free", "coupled"])
+def test_unlocked_experiments_recover_their_lumps(tmp_path, name):
+    """Both axes free: the yaw lumps from tail-rotor steps with the pitch hanging (the
+    main rotor is off, so r_m+- and k_m are named as undetermined), and k_t, k_m from
+    the closed loop under the PID; every other lump at the rig's, within 3 %."""
+    seed = 1003
+    rig, truth = synthetic_rig(seed)
+    log = record(name, rig, tmp_path, seed)
+    lumps = EXPERIMENTS[name].lumps
+    base = apply_lumps(tr.Parameters(), {n: v for n, v in truth.items() if n not in lumps})
+    result = tr.identify([log], base=base)
+    assert result.logs[0].experiment.name == name  # told from config.toml's lock, controller
+    fitted = [s for stage in result.stages for s in stage.names]
+    for lump in fitted:
+        assert result.lumps[lump] == pytest.approx(truth[lump], rel=0.03), lump
+    if name == "yaw-free":
+        assert sorted(fitted) == ["c_phi", "k_c", "t_t_neg", "t_t_pos", "v_phi"]
+        assert any("do not determine r_m_pos, r_m_neg, k_m" in w for w in result.warnings)
+    else:
+        assert fitted == ["k_t", "k_m"]
 
 
 def test_equation_error_start_is_near_the_truth(tmp_path):

@@ -10,7 +10,8 @@ __all__ = ["add_experiment_parser", "add_identify_parser"]
 
 def add_experiment_parser(sub) -> None:
     p = sub.add_parser("experiment", help="write an identification experiment (program + config)",
-                       description="Write DIR/program.csv and DIR/run.toml; record the log with "
+                       description="Write DIR/run.toml (and DIR/program.csv, the voltages of an "
+                       "open-loop experiment); record the log with "
                        "'twinrotor simulate --config DIR/run.toml --out LOG' or on a rig.")
     p.add_argument("name", nargs="?", help="experiment name (see --list)")
     p.add_argument("--out", type=Path, help="output folder")
@@ -33,8 +34,9 @@ def _experiment(args: argparse.Namespace) -> int:
     if args.name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {args.name!r} (known: {', '.join(EXPERIMENTS)})")
     with atomic_folder(args.out, command="experiment", overwrite=args.overwrite) as stage:
-        write_experiment(args.name, stage.tmp)
-    print(f"experiment {args.name!r} written to {args.out}/ (program.csv, run.toml)")
+        files = write_experiment(args.name, stage.tmp)
+    print(f"experiment {args.name!r} written to {args.out}/ "
+          f"({', '.join(f.name for f in files)})")
     return 0
 
 

@@ -1,8 +1,13 @@
 """``identify``: the staged fit over a set of logs, as an :class:`IdentificationResult`.
 
-Stages run in the order of ``EXPERIMENTS`` (rotors, pitch-swing, pitch-thrust, yaw):
-each fits the lumped coefficients its experiment determines (``lumps.LUMPS``), with
-everything else held at the base set or at an earlier stage's estimate. A coefficient
+Stages run in the order of ``EXPERIMENTS`` (rotors, pitch-swing, pitch-thrust, yaw,
+coupled): each fits the lumped coefficients its experiment determines (``lumps.LUMPS``),
+with everything else held at the base set or at an earlier stage's estimate. The
+``yaw-free`` logs join the yaw stage; the ``coupled`` stage fits k_t and k_m again
+(``Experiment.refits``, the other lumps held), and the result is the precision-weighted
+mean of its estimate and the earlier stage's, w = 1 / std^2 (the two treated as
+independent, which they are not quite: both saw the held rotor lumps), or its estimate
+alone when no pitch-thrust or yaw log was given. A coefficient
 no given log determines is held and named in ``warnings``; asking for it with ``free``
 is an error.
 """
@@ -44,6 +49,7 @@ class IdentificationResult:
     stages: list[StageFit]
     quality: list[dict]
     warnings: list[str] = field(default_factory=list)
+    combined: dict[str, float] = field(default_factory=dict)  # std of refitted lumps
     logs: list[Log] = field(default_factory=list, repr=False)
     validation: list[Log] = field(default_factory=list, repr=False)
 
@@ -61,7 +67,7 @@ class IdentificationResult:
                    "estimate": self.lumps[name]}
             if name in fitted:
                 stage, i = fitted[name]
-                half = Z95 * stage.std[i]
+                half = Z95 * self.combined.get(name, stage.std[i])
                 row |= {"ci_low": row["estimate"] - half, "ci_high": row["estimate"] + half,
                         "status": "fitted"}
             else:
@@ -140,6 +146,12 @@ def _extend(names: list[str], cov: np.ndarray, fit: StageFit) -> tuple[list[str]
     return names + list(fit.names), out
 
 
+def _stages_of(lump: str) -> list[str]:
+    """The stages that determine ``lump``: its own experiment's, and any that refit it."""
+    return [LUMPS[lump].experiment] + [e.name for e in EXPERIMENTS.values()
+                                      if lump in e.refits]
+
+
 def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None,
              free: Sequence[str] | None = None, validate: Sequence[str | Path | Log] = (),
              experiment: str | None = None) -> IdentificationResult:
@@ -159,10 +171,10 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
     checks = _as_logs(validate, experiment)
     if not logs:
         raise ValueError("no logs to identify from")
-    present = {log.experiment.name for log in logs}
+    present = {log.experiment.fit_stage for log in logs}
     if free is not None:
         for n in free:
-            if LUMPS[n].experiment not in present:
+            if not present & set(_stages_of(n)):
                 raise ValueError(f"--free {n}: no given log determines it (it needs the "
                                  f"{LUMPS[n].experiment!r} experiment)")
     current = lumps_of(base)
@@ -170,8 +182,12 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
     joint_cov = np.zeros((0, 0))
     warnings: list[str] = []
     stages: list[StageFit] = []
+    std: dict[str, float] = {}
+    combined: dict[str, float] = {}
     for name, exp in EXPERIMENTS.items():
-        group = [log for log in logs if log.experiment.name == name]
+        if exp.fit_stage != name:
+            continue  # its logs join another stage (yaw-free: yaw)
+        group = [log for log in logs if log.experiment.fit_stage == name]
         if not group:
             continue
         names = [n for n in exp.lumps if free is None or n in free]
@@ -191,13 +207,19 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
         fit = fit_experiment(group, base, current, ok, (joint_names, joint_cov))
         fit.wall = time.perf_counter() - start
         stages.append(fit)
+        earlier = {n: (current[n], std[n]) for n in fit.names if n in std}
         joint_names, joint_cov = _extend(joint_names, joint_cov, fit)
         for i, n in enumerate(fit.names):
-            current[n] = float(fit.estimate[i])
+            current[n], std[n] = float(fit.estimate[i]), float(fit.std[i])
+            if n in earlier:  # a refit (coupled): the precision-weighted mean of the two
+                (v1, s1), (v2, s2) = earlier[n], (current[n], std[n])
+                w1, w2 = 1.0 / s1**2, 1.0 / s2**2
+                current[n], std[n] = (w1 * v1 + w2 * v2) / (w1 + w2), (w1 + w2) ** -0.5
+                combined[n] = std[n]
             if fit.std[i] > 0.25 * abs(fit.estimate[i]):
                 warnings.append(f"{name}: {n} is poorly determined "
                                 f"(std {fit.std[i] / abs(fit.estimate[i]):.0%} of its value)")
-    not_present = [n for n, lump in LUMPS.items() if lump.experiment not in present]
+    not_present = [n for n in LUMPS if not present & set(_stages_of(n))]
     if not_present:
         exps = sorted({LUMPS[n].experiment for n in not_present},
                       key=list(EXPERIMENTS).index)
@@ -206,4 +228,5 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
     params = apply_lumps(base, current)
     quality = [fit_quality(params, log, "fit")[0] for log in logs]
     quality += [fit_quality(params, log, "validate")[0] for log in checks]
-    return IdentificationResult(params, base, current, stages, quality, warnings, logs, checks)
+    return IdentificationResult(params, base, current, stages, quality, warnings, combined,
+                                logs, checks)

@@ -74,15 +74,20 @@ def _metadata(path: Path) -> dict:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{cfg}: not valid TOML: {exc}") from None
     sim, model = data.get("simulation", {}), data.get("model", {})
+    kind = data.get("controller", {}).get("kind")
     return {k: v for k, v in (("dt", sim.get("dt")), ("lock", model.get("lock")),
-                              ("substeps", sim.get("substeps"))) if v is not None}
+                              ("substeps", sim.get("substeps")), ("controller", kind))
+            if v is not None}
 
 
-def _infer_experiment(lock: str, data: dict[str, np.ndarray], path: Path) -> Experiment:
+def _infer_experiment(lock: str, data: dict[str, np.ndarray], path: Path,
+                      controller: str | None) -> Experiment:
     powered = bool(np.any(data["u_m"] != 0.0) or np.any(data["u_t"] != 0.0))
     name = {"both": "rotors", "psi": "yaw"}.get(lock)
     if lock == "phi":
         name = "pitch-thrust" if powered else "pitch-swing"
+    if lock == "none" and controller is not None:  # open loop: the program; else closed
+        name = "yaw-free" if controller == "program" else "coupled"
     if name is None:
         raise ValueError(f"log {str(path)!r}: cannot tell its experiment from lock = {lock!r}; "
                          f"pass --experiment ({', '.join(EXPERIMENTS)})")
@@ -125,7 +130,7 @@ def read_log(path: str | Path, experiment: str | None = None) -> Log:
     if lock is None:
         raise ValueError(f"log {str(path)!r}: no config.toml beside it says the lock; "
                          f"pass --experiment ({', '.join(EXPERIMENTS)})")
-    exp = exp or _infer_experiment(lock, data, path)
+    exp = exp or _infer_experiment(lock, data, path, meta.get("controller"))
     if lock != exp.lock:
         raise ValueError(f"log {str(path)!r} was recorded with lock = {lock!r}, but the "
                          f"{exp.name!r} experiment needs lock = {exp.lock!r}")

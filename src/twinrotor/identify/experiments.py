@@ -97,6 +97,24 @@ def _pitch_thrust() -> np.ndarray:
     return _merge(60.0, m, pt)
 
 
+def _yaw_free() -> np.ndarray:
+    """Tail-rotor steps and levels with the pitch free (the beam hangs, main rotor off)."""
+    rng = np.random.default_rng(1204)
+    t = _staircase(0.5, [0.35, 0.5, 0.0, -0.5, -0.75, 0.0], 6.0)
+    pt = _levels(rng, 36.5, 60.0, 0.6, (1.0, 4.0))
+    return _merge(60.0, (np.array([0.0]), np.array([0.0])),
+                  (np.r_[t[0], pt[0]], np.r_[t[1], pt[1]]))
+
+
+# the coupled experiment's set point: a multisine in both axes (amplitude rad,
+# frequency rad/s, phase rad), around psi = 0.1 rad; the PID turns it into voltages
+COUPLED_REFERENCE = {
+    "kind": "multisine", "psi_offset": 0.1, "phi_offset": 0.0,
+    "psi_sines": [[0.12, 0.6, 0.0], [0.06, 1.7, 1.0], [0.04, 3.1, 2.0]],
+    "phi_sines": [[0.5, 0.35, 0.5], [0.25, 1.1, 1.5], [0.1, 2.3, 2.5]],
+}
+
+
 def _yaw() -> np.ndarray:
     rng = np.random.default_rng(1203)
     t = _staircase(0.5, [0.35, 0.5, 0.0, -0.5, -0.75, 0.0], 6.0)
@@ -115,14 +133,25 @@ class Experiment:
     excites: str
     lock: str
     duration: float
-    program: Callable[[], np.ndarray]
+    program: Callable[[], np.ndarray] | None
     initial: dict[str, float] = field(default_factory=dict)
     channels: tuple[str, ...] = ()
+    stage: str = ""  # the fit stage its logs join (default: its own name)
+    refits: tuple[str, ...] = ()  # lumps of earlier stages it determines again
+    controller: dict | None = None  # a closed-loop experiment's [controller] table
+    reference: dict | None = None  # and its [reference] table
+    dt: float = DT  # s, the controller and log period
+    substeps: int = 1  # RK4 steps of the simulated rig per period
+
+    @property
+    def fit_stage(self) -> str:
+        return self.stage or self.name
 
     @property
     def lumps(self) -> tuple[str, ...]:
         """The lumped coefficients this experiment determines (``lumps.LUMPS``)."""
-        return tuple(name for name, lump in LUMPS.items() if lump.experiment == self.name)
+        return tuple(name for name, lump in LUMPS.items()
+                     if lump.experiment == self.fit_stage or name in self.refits)
 
 
 EXPERIMENTS: dict[str, Experiment] = {
@@ -140,25 +169,41 @@ EXPERIMENTS: dict[str, Experiment] = {
         Experiment("yaw", "tail- then main-rotor steps and levels, pitch locked at 0: C_Tt+-, "
                    "C_Rm+-, k_gm, the cable C_c and yaw friction (relative to the inertia)",
                    "psi", 90.0, _yaw, channels=("phi",)),
+        Experiment("yaw-free", "tail-rotor steps and levels with the pitch free (the beam "
+                   "hangs, main rotor off): the yaw lumps again, now at the hanging pitch "
+                   "(the M22(psi) of the mass model) and with the tail rotor's pitch torques",
+                   "none", 60.0, _yaw_free, {"psi": -0.62}, channels=("psi", "phi"),
+                   stage="yaw"),
+        Experiment("coupled", "closed loop under the PID at 100 Hz, set point a multisine "
+                   "in both axes, both axes free: the reaction torques k_gt and k_gm "
+                   "(k_t, k_m)",
+                   "none", 60.0, None, {"psi": -0.62}, channels=("psi", "phi"),
+                   refits=("k_t", "k_m"), controller={"kind": "pid"},
+                   reference=COUPLED_REFERENCE, dt=0.01, substeps=10),
     )
 }
 
 
 def experiment_config(experiment: Experiment) -> dict:
     """The simulate config (as TOML tables) that plays ``experiment`` as a rig would log it."""
-    return {
+    cfg = {
         "model": {"preset": "paper", "lock": experiment.lock, "parameters": {}},
-        "simulation": {"duration": experiment.duration, "dt": DT, "seed": 1},
+        "simulation": {"duration": experiment.duration, "dt": experiment.dt,
+                       "substeps": experiment.substeps, "seed": 1},
         "initial": dict(experiment.initial),
-        "controller": {"kind": "program", "file": "program.csv"},
+        "controller": experiment.controller or {"kind": "program", "file": "program.csv"},
         "sensors": {"resolution_psi": ENCODER_RESOLUTION, "resolution_phi": ENCODER_RESOLUTION,
                     "noise_omega": TACHO_NOISE},
         "output": {"record": "measured"},
     }
+    if experiment.reference is not None:
+        cfg["reference"] = dict(experiment.reference)
+    return cfg
 
 
 def write_experiment(name: str, folder) -> list:
-    """Write ``program.csv`` and ``run.toml`` of experiment ``name`` into ``folder``."""
+    """Write ``program.csv`` (open-loop experiments) and ``run.toml`` of experiment
+    ``name`` into ``folder``; the files written."""
     from pathlib import Path
 
     import tomli_w
@@ -167,16 +212,18 @@ def write_experiment(name: str, folder) -> list:
         raise ValueError(f"unknown experiment {name!r} (known: {', '.join(EXPERIMENTS)})")
     exp = EXPERIMENTS[name]
     folder = Path(folder)
-    rows = exp.program()
-    program = folder / "program.csv"
-    with program.open("w") as fh:
-        fh.write("t,u_m,u_t\n")
-        for t, u_m, u_t in rows:
-            fh.write(f"{float(t)!r},{float(u_m)!r},{float(u_t)!r}\n")
+    written = []
+    if exp.program is not None:
+        program = folder / "program.csv"
+        with program.open("w") as fh:
+            fh.write("t,u_m,u_t\n")
+            for t, u_m, u_t in exp.program():
+                fh.write(f"{float(t)!r},{float(u_m)!r},{float(u_t)!r}\n")
+        written.append(program)
     run = folder / "run.toml"
     header = (f"# twinrotor experiment {name}: {exp.excites}.\n"
               f"# Determines: {', '.join(exp.lumps)}.\n"
               "# Point it at another plant by editing [model.parameters]; record the log with\n"
               "#   twinrotor simulate --config run.toml --out LOG\n")
     run.write_text(header + tomli_w.dumps(experiment_config(exp)))
-    return [program, run]
+    return [*written, run]

@@ -314,8 +314,8 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
     ``prior`` = (names, covariance) of lumps fitted by earlier stages: their uncertainty
     is carried into this stage's covariance (delta method, ``hac_meat``)."""
     exp = logs[0].experiment
-    nuisance = [(i, "psi0") for i, log in enumerate(logs) if log.lock == "phi"]
-    nuisance += [(i, "phi0") for i, log in enumerate(logs) if log.lock == "psi"]
+    nuisance = [(i, "psi0") for i, log in enumerate(logs) if log.lock in ("phi", "none")]
+    nuisance += [(i, "phi0") for i, log in enumerate(logs) if log.lock in ("psi", "none")]
     problem = _Problem(logs, base, held, names, nuisance)
     theta = np.r_[np.ones(len(names)), np.zeros(len(nuisance))]
     lower = np.r_[np.full(len(names), 1.0 / BOUND), np.full(len(nuisance), -0.01)]

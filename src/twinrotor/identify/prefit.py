@@ -83,13 +83,16 @@ def equation_error(logs: list[Log], base: Parameters, held: dict[str, float],
                    names: list[str], rotor_speeds: list[np.ndarray]) -> dict[str, float] | None:
     """Least-squares estimates of the lumps ``names`` from the equation error of the
     free axis (module docstring), the other lumps at ``held``; ``rotor_speeds[i]`` is
-    (n + 1, 2) of log i. None when the logs lock no single axis (rotors) or the
+    (n + 1, 2) of log i. Only the logs with one axis locked count; None when there
+    is none (rotors, coupled) or the
     regression is singular."""
-    if any(log.lock not in ("phi", "psi") for log in logs):
+    pairs = [(log, w) for log, w in zip(logs, rotor_speeds, strict=True)
+             if log.lock in ("phi", "psi")]  # an unlocked log (yaw-free) has two axes
+    if not pairs:
         return None
     params = apply_lumps(base, held)
     rows, rhs = [], []
-    for log, rotors in zip(logs, rotor_speeds, strict=True):
+    for log, rotors in pairs:
         lhs, reg = _regressors(log, params, rotors)
         edge = max(5, round(WINDOW / log.dt))  # the filter's ends are extrapolated
         keep = slice(edge, lhs.size - edge)
