@@ -2,9 +2,10 @@
 
 For one experiment the model is simulated by the compiled simulator (``run_batch_kernel``
 with the ``program`` controller replaying the logged voltages, the log's lock, no
-noise) and ``scipy.optimize.least_squares`` minimises the weighted simulation error
-sum_c sum_k ((y_c,sim(t_k) - y_c,meas(t_k)) / sigma_c)^2 over the channels the experiment
-excites. sigma_c is the channel's noise level estimated from the data (second
+noise; a closed-loop log's voltages are replayed the same way) and
+``scipy.optimize.least_squares`` minimises the weighted simulation error
+sum_c sum_k ((y_c,sim(t_k) - y_c,meas(t_k)) / sigma_c)^2 over the channels the
+experiment excites. sigma_c is the channel's noise level estimated from the data (second
 differences), so the residuals are in units of noise.
 
 The start is the better (lower cost) of the base values and an equation-error pre-fit
@@ -15,17 +16,19 @@ times too large (the yaw angle then follows its quasi-static response, which a c
 scale of all yaw lumps leaves unchanged).
 
 The beam is lightly damped, so a free-run simulation over a whole log has a cost surface
-full of local minima in the oscillation frequency. The fit therefore grows its horizon
-(5 s, 15 s, the whole log), starting each horizon from the last estimate: a
-continuation in the horizon, the simple cousin of multiple shooting for logs that start
-at rest. On a short horizon only the lumps it excites are fitted (column norm at least
-``EXCITED`` of the whole log's): the yaw log's main-rotor steps start at 36 s, and a
-free but unexcited lump would drift anywhere. Each horizon continues from the last
-estimate unless the start has the lower cost on it. Every lump stays within a factor
-``BOUND`` of its base value. The initial angle of a free axis is fitted too (a nuisance
-parameter: the encoder reads it within half a count). A log whose voltages change only
-on a coarser grid (the experiments' change on a 10 ms grid) is simulated on that grid
-(``decimated``): ten times fewer steps, RK4 steps of at most 5 ms.
+full of local minima in the oscillation frequency. The first pass is therefore multiple
+shooting (``_Problem.shoot``): the log cut into ``SEGMENT`` s pieces, each simulated
+from the state the data give at its start (Savitzky-Golay angles and rates, rotor
+speeds replayed), the lumps only. Seeds 1020 and 1029 (pitch-thrust, r_t -91 % and
+-82 %) and 1024 (yaw, c_phi -70 %) ended in far minima without it. The free run then
+continues from it on 15 s and on the whole log. On the short horizon only the lumps it
+excites are fitted (column norm at least ``EXCITED`` of the whole log's): the yaw log's
+main-rotor steps start at 36 s, and a free but unexcited lump would drift anywhere.
+Each horizon continues from the last estimate unless the start has the lower cost on
+it. Every lump stays within a factor ``BOUND`` of its base value. The initial angles of
+the free axes are fitted too (nuisance parameters: the encoder reads them within half a
+count). A log whose voltages change only on a coarser grid (the experiments' change on
+a 10 ms grid) is compared on that grid (``decimated``), with the log's own RK4 step.
 
 The Jacobian is taken by forward differences, all columns in one parallel batch. The
 95 % intervals come from it at the optimum, by the sandwich (Newey-West) covariance
