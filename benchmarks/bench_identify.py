@@ -58,7 +58,7 @@ def one_seed(seed: int, loop: bool, extra: bool = False) -> dict:
     out = {"seed": seed, "wall_s": wall,
            "stage_s": {s.experiment: s.wall for s in result.stages},
            "covered": {n: bool(table.loc[n, "ci_low"] <= truth[n] <= table.loc[n, "ci_high"])
-                       for n in LUMPS if table.loc[n, "status"] == "fitted"},
+                       for n in LUMPS if table.loc[n, "status"] != "held"},
            "rel_error": {n: float(result.lumps[n] / truth[n] - 1) for n in LUMPS}}
     out["recovered"] = all(abs(e) <= (ROTOR_TOL if LUMPS[n].experiment == "rotors" else TOL)
                            for n, e in out["rel_error"].items())

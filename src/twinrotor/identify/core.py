@@ -61,15 +61,16 @@ class IdentificationResult:
         base = lumps_of(self.base)
         rows = []
         fitted = {n: (s, i) for s in self.stages for i, n in enumerate(s.names)}
+        by = {n: "+".join(s.experiment for s in self.stages if n in s.names) for n in fitted}
         for name, lump in LUMPS.items():
             row = {"name": name, "formula": lump.formula, "unit": lump.unit,
-                   "experiment": lump.experiment, "initial": base[name],
+                   "experiment": by.get(name, lump.experiment), "initial": base[name],
                    "estimate": self.lumps[name]}
             if name in fitted:
                 stage, i = fitted[name]
                 half = Z95 * self.combined.get(name, stage.std[i])
                 row |= {"ci_low": row["estimate"] - half, "ci_high": row["estimate"] + half,
-                        "status": "fitted"}
+                        "status": "combined" if name in self.combined else "fitted"}
             else:
                 row |= {"ci_low": np.nan, "ci_high": np.nan, "status": "held"}
             row["rel_change"] = row["estimate"] / row["initial"] - 1.0

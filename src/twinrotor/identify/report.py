@@ -17,12 +17,13 @@ UNITS = {"psi": "rad", "phi": "rad", "omega_m": "rad/s", "omega_t": "rad/s"}
 def summary_text(result) -> str:
     table = result.table
     lines = ["twinrotor identify", "", "Lumped coefficients (95 % intervals from the Jacobian "
-             "at the optimum; 'held' = not fitted):", ""]
-    lines.append(f"{'name':9}{'experiment':14}{'initial':>13}{'estimate':>13}"
+             "at the optimum; 'held' = not fitted; a lump fitted by two experiments is their "
+             "precision-weighted mean):", ""]
+    lines.append(f"{'name':9}{'experiment':21}{'initial':>13}{'estimate':>13}"
                  f"{'95 % interval':>28}{'change':>9}  {'unit':12}formula")
     for name, r in table.iterrows():
-        ci = (f"[{r.ci_low:.5g}, {r.ci_high:.5g}]" if r.status == "fitted" else "held")
-        lines.append(f"{name:9}{r.experiment:14}{r.initial:13.5g}{r.estimate:13.5g}{ci:>28}"
+        ci = (f"[{r.ci_low:.5g}, {r.ci_high:.5g}]" if r.status != "held" else "held")
+        lines.append(f"{name:9}{r.experiment:21}{r.initial:13.5g}{r.estimate:13.5g}{ci:>28}"
                      f"{100 * r.rel_change:8.2f}%  {r.unit:12}{r.formula}")
     lines += ["", "Stages:"]
     for s in result.stages:
