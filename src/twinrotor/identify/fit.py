@@ -127,7 +127,7 @@ def decimated(log: Log, factors: tuple[int, ...] = (10, 5, 2)) -> Log:
     A coarser step is not harmless. The beam's Coulomb friction switches sign inside a
     step, an O(h) error at each reversal; with 5 ms steps on 1 ms logs it reached 1e-3 rad
     (twice the encoder's quantization noise) and biased g_c, g_s by 4-6 standard
-    deviations (seed 1037): the larger part of the pitch-swing lumps' under-coverage (the
+    deviations (seed 1037): a large part of the pitch-swing lumps' under-coverage (the
     rest is the quantization error, docs/identification.md)."""
     u = np.column_stack([log.data["u_m"], log.data["u_t"]])[:-1]
     for q in factors:
