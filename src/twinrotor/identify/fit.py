@@ -51,13 +51,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.signal import savgol_filter
 
 from twinrotor.control.dispatch import PROGRAM, STATE_SIZE, Law
 from twinrotor.identify.data import Log
 from twinrotor.identify.lumps import LUMPS, apply_lumps
-from twinrotor.identify.prefit import WINDOW, equation_error
+from twinrotor.identify.prefit import WINDOW, equation_error, smooth
 from twinrotor.model.plant import LOCKS
 from twinrotor.parameters import ParameterError, Parameters
 from twinrotor.references import PaperReference
@@ -206,9 +204,8 @@ class _Problem:
             window = max(5, round(WINDOW / full.dt) | 1)
             for i, c in enumerate(("psi", "phi")):
                 y = full.data[c]
-                x0[:, i] = savgol_filter(y, window, 3, mode="interp")[starts * q]
-                x0[:, 2 + i] = savgol_filter(y, window, 3, deriv=1, delta=full.dt,
-                                             mode="interp")[starts * q]
+                x0[:, i] = smooth(y, window, full.dt)[starts * q]
+                x0[:, 2 + i] = smooth(y, window, full.dt, deriv=1)[starts * q]
             index = starts[:, None] + np.arange(size + 1)[None, :]
             index = np.minimum(index, log.n_steps)
             u = np.column_stack([log.data["u_m"], log.data["u_t"]])
@@ -380,6 +377,8 @@ def fit_experiment(logs: list[Log], base: Parameters, held: dict[str, float],
 def _solve(problem: _Problem, theta: np.ndarray, free: np.ndarray, lower: np.ndarray,
            upper: np.ndarray, x_scale: np.ndarray) -> tuple[np.ndarray, int]:
     """``least_squares`` over the entries ``free`` of theta; (the new theta, nfev)."""
+    from scipy.optimize import least_squares  # here, not at import: see prefit.smooth
+
     sub = _Sub(problem, theta, free)
     sol = least_squares(sub.fun, theta[free], jac=sub.jac, bounds=(lower[free], upper[free]),
                         x_scale=x_scale[free], method="trf", xtol=1e-6, ftol=1e-8, gtol=1e-8,
