@@ -289,3 +289,20 @@ def test_equation_error_start_is_near_the_truth(tmp_path):
     got = equation_error([log], base, lumps_of(base), names, [speeds])
     for n in names:
         assert got[n] == pytest.approx(truth[n], rel=0.10), n
+
+
+def test_the_figures_leave_the_callers_matplotlib_backend_alone(tmp_path, rotor_log):
+    """``IdentificationResult.plot`` in a notebook must not switch its inline backend."""
+    import matplotlib
+    from PIL import Image
+
+    result = tr.identify([rotor_log])
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")
+    try:
+        written = result.plot(tmp_path, formats=("png",))
+        assert matplotlib.get_backend() == "svg"
+    finally:
+        matplotlib.use(previous)
+    assert [p.name for p in written] == ["fit-1-rotors.png"]
+    assert Image.open(written[0]).size == (6 * 2 * 110, round(5.5 * 110))  # 2 channels, dpi 110

@@ -119,10 +119,11 @@ def thinning(rows: int, max_points: int = MAX_POINTS) -> int:
 
 def save_paper_figures(result: Result, folder: Path, *, formats: tuple[str, ...] = ("png",),
                        max_points: int = MAX_POINTS) -> list[Path]:
-    """Figures 6-11 into ``folder`` (PNG, and PDF if asked); long runs are thinned for drawing."""
-    import matplotlib
+    """Figures 6-11 into ``folder`` (PNG, and PDF if asked); long runs are thinned for drawing.
 
-    matplotlib.use("Agg")
+    Drawn through pyplot with the current backend, each figure closed once saved; the
+    backend is the caller's choice (``twinrotor simulate`` selects Agg).
+    """
     import matplotlib.pyplot as plt
 
     stride = thinning(result.record.shape[0], max_points)

@@ -62,6 +62,9 @@ def _simulate(args: argparse.Namespace) -> int:
         result = simulate_to_folder(cfg, stage.tmp, record_every=args.every,
                                     csv_every=csv_every, keep_every=thinning(needs.rows))
         if not args.no_plots:
+            import matplotlib
+
+            matplotlib.use("Agg")  # files only, no window: this process is the CLI's
             from twinrotor.plotting import save_paper_figures
 
             save_paper_figures(result, stage.tmp,

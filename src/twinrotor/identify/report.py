@@ -44,10 +44,12 @@ def summary_text(result) -> str:
 
 
 def plot_fits(result, folder: Path, formats: tuple[str, ...] = ("png",)) -> list[Path]:
-    import matplotlib
+    """One figure per log, measured against simulated and the residuals, saved to folder.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Drawn on ``matplotlib.figure.Figure`` without pyplot: the caller's backend (a
+    notebook's inline one, say) is left alone.
+    """
+    from matplotlib.figure import Figure
 
     written = []
     p = result.params.to_vector()[None, :]
@@ -55,8 +57,8 @@ def plot_fits(result, folder: Path, formats: tuple[str, ...] = ("png",)) -> list
         for i, log in enumerate(logs):
             rec = simulate_log(log, p, _initial_state(log, {})[None, :])[0]
             chans = log.experiment.channels
-            fig, axes = plt.subplots(2, len(chans), figsize=(6 * len(chans), 5.5), squeeze=False,
-                                     sharex=True)
+            fig = Figure(figsize=(6 * len(chans), 5.5))
+            axes = fig.subplots(2, len(chans), squeeze=False, sharex=True)
             t = log.data["t"]
             for j, c in enumerate(chans):
                 sim = rec[:, CHANNEL_COLUMN[c]]
@@ -73,7 +75,6 @@ def plot_fits(result, folder: Path, formats: tuple[str, ...] = ("png",)) -> list
                 path = folder / f"{role}-{i + 1}-{log.experiment.name}.{fmt}"
                 fig.savefig(path, dpi=110)
                 written.append(path)
-            plt.close(fig)
     return written
 
 
