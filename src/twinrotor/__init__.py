@@ -27,6 +27,7 @@ from twinrotor.references import (
     PaperReference,
     StepReference,
 )
+from twinrotor.simulation.batch import BatchResult, simulate_batch
 from twinrotor.simulation.run import Result, SimulationDiverged, simulate
 
 __version__ = "0.1.0"
@@ -36,6 +37,7 @@ register_on_gymnasium_import()  # TwinRotor-v0, without importing Gymnasium here
 __all__ = [
     "CONTROLLERS",
     "PRESETS",
+    "BatchResult",
     "CascadeController",
     "ConfigError",
     "ConstantReference",
@@ -63,5 +65,6 @@ __all__ = [
     "mass_matrix",
     "n_matrix",
     "simulate",
+    "simulate_batch",
     "torque_vector",
 ]
