@@ -199,6 +199,13 @@ def test_experiment_cli_lists_and_writes(tmp_path, capsys):
     assert _run(["experiment", "--list"]) == 0
     listing = capsys.readouterr().out
     assert all(name in listing for name in EXPERIMENTS)
+    for name, exp in EXPERIMENTS.items():  # a rotor the program never drives determines
+        if exp.program is None:            # none of that rotor's lumps
+            continue
+        program = exp.program()
+        for column, lumps in ((1, ("r_m_pos", "r_m_neg", "k_m")), (2, ("r_t", "k_t"))):
+            if not program[:, column].any():
+                assert not set(lumps) & set(exp.lumps), (name, lumps)
     assert _run(["experiment", "yaw", "--out", tmp_path / "yaw"]) == 0
     assert (tmp_path / "yaw" / "program.csv").is_file()
     assert _run(["experiment", "nope", "--out", tmp_path / "x"]) == 2

@@ -138,6 +138,7 @@ class Experiment:
     channels: tuple[str, ...] = ()
     stage: str = ""  # the fit stage its logs join (default: its own name)
     refits: tuple[str, ...] = ()  # lumps of earlier stages it determines again
+    omits: tuple[str, ...] = ()  # lumps of its stage that it does not excite
     controller: dict | None = None  # a closed-loop experiment's [controller] table
     reference: dict | None = None  # and its [reference] table
     dt: float = DT  # s, the controller and log period
@@ -151,7 +152,8 @@ class Experiment:
     def lumps(self) -> tuple[str, ...]:
         """The lumped coefficients this experiment determines (``lumps.LUMPS``)."""
         return tuple(name for name, lump in LUMPS.items()
-                     if lump.experiment == self.fit_stage or name in self.refits)
+                     if (lump.experiment == self.fit_stage and name not in self.omits)
+                     or name in self.refits)
 
 
 EXPERIMENTS: dict[str, Experiment] = {
@@ -173,7 +175,7 @@ EXPERIMENTS: dict[str, Experiment] = {
                    "hangs, main rotor off): the yaw lumps again, now at the hanging pitch "
                    "(the M22(psi) of the mass model) and with the tail rotor's pitch torques",
                    "none", 60.0, _yaw_free, {"psi": -0.62}, channels=("psi", "phi"),
-                   stage="yaw"),
+                   stage="yaw", omits=("r_m_pos", "r_m_neg", "k_m")),  # main rotor off
         Experiment("coupled", "closed loop under the PID at 100 Hz, set point a multisine "
                    "in both axes, both axes free: the reaction torques k_gt and k_gm "
                    "(k_t, k_m)",
