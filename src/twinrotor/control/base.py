@@ -24,8 +24,8 @@ Recipe for a new compiled controller:
 1. a module with an ``@njit(cache=True)`` law ``(t, x, ref, gains, p, cstate, dt, diag)
    -> (u_m, u_t, status)``, equation numbers in its docstring; internal state lives in
    ``cstate`` (length ``dispatch.STATE_SIZE``), diagnostics in ``diag``;
-2. a new integer kind and one branch in ``dispatch.controller_step`` and in
-   ``dispatch._law_step`` (the per-kind compilation of ``law_step``);
+2. a new integer kind, an adapter to the common signature in ``dispatch.LAWS`` (what
+   ``law_step`` compiles for that kind alone) and one branch in ``dispatch.controller_step``;
 3. a frozen dataclass subclassing :class:`ControllerDesign` in ``designs.py`` giving
    ``kind``, ``gains_vector()`` and a name in ``designs.CONTROLLERS``.
 """

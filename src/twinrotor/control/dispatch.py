@@ -35,7 +35,7 @@ from twinrotor.control.cascade_robust import STATE_SLOTS, cascade_robust_law
 from twinrotor.control.lqr import lqr_law
 from twinrotor.control.pid import pid_law
 from twinrotor.control.program import program_law
-from twinrotor.model.jit import leaf_kernel
+from twinrotor.model.jit import inline_kernel, leaf_kernel
 
 CASCADE = 0
 PID = 1
@@ -43,10 +43,44 @@ LQR = 2
 CASCADE_PLUS = 3
 CASCADE_ROBUST = 4
 PROGRAM = 5
-KINDS = (CASCADE, PID, LQR, CASCADE_PLUS, CASCADE_ROBUST, PROGRAM)
 STATUS_UNKNOWN_KIND = 99
 STATE_SIZE = max(8, STATE_SLOTS)  # length of cstate every kind receives (17: cascade-robust)
 DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
+
+
+@inline_kernel
+def _cascade(t, x, ref, gains, p, cstate, dt, diag):
+    return cascade_law(x, ref, gains, p, diag)
+
+
+@inline_kernel
+def _pid(t, x, ref, gains, p, cstate, dt, diag):
+    return pid_law(x, ref, gains, p, cstate, dt, diag)
+
+
+@inline_kernel
+def _lqr(t, x, ref, gains, p, cstate, dt, diag):
+    return lqr_law(x, ref, gains, p, cstate, dt, diag)
+
+
+@inline_kernel
+def _cascade_plus(t, x, ref, gains, p, cstate, dt, diag):
+    return cascade_plus_law(x, ref, gains, p, cstate, dt, diag)
+
+
+@inline_kernel
+def _cascade_robust(t, x, ref, gains, p, cstate, dt, diag):
+    return cascade_robust_law(x, ref, gains, p, cstate, dt, diag)
+
+
+@inline_kernel
+def _program(t, x, ref, gains, p, cstate, dt, diag):
+    return program_law(t, gains, dt, diag)
+
+
+# every law behind the one signature of ``controller_step``, by kind
+LAWS = {CASCADE: _cascade, PID: _pid, LQR: _lqr, CASCADE_PLUS: _cascade_plus,
+        CASCADE_ROBUST: _cascade_robust, PROGRAM: _program}
 
 
 @leaf_kernel
@@ -56,17 +90,17 @@ def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, di
     ``ref`` = [psi*, phi*, dpsi*, dphi*, ddpsi*, ddphi*]; ``dt`` is the sampling period.
     """
     if kind == CASCADE:
-        return cascade_law(x, ref, gains, p, diag)
+        return _cascade(t, x, ref, gains, p, cstate, dt, diag)
     if kind == PID:
-        return pid_law(x, ref, gains, p, cstate, dt, diag)
+        return _pid(t, x, ref, gains, p, cstate, dt, diag)
     if kind == LQR:
-        return lqr_law(x, ref, gains, p, cstate, dt, diag)
+        return _lqr(t, x, ref, gains, p, cstate, dt, diag)
     if kind == CASCADE_PLUS:
-        return cascade_plus_law(x, ref, gains, p, cstate, dt, diag)
+        return _cascade_plus(t, x, ref, gains, p, cstate, dt, diag)
     if kind == CASCADE_ROBUST:
-        return cascade_robust_law(x, ref, gains, p, cstate, dt, diag)
+        return _cascade_robust(t, x, ref, gains, p, cstate, dt, diag)
     if kind == PROGRAM:
-        return program_law(t, gains, dt, diag)
+        return _program(t, x, ref, gains, p, cstate, dt, diag)
     return 0.0, 0.0, STATUS_UNKNOWN_KIND
 
 
@@ -76,8 +110,8 @@ class Law:
     __slots__ = ("kind",)
 
     def __init__(self, kind: int) -> None:
-        if kind not in KINDS:
-            raise ValueError(f"unknown controller kind {kind!r} (known: {KINDS})")
+        if kind not in LAWS:
+            raise ValueError(f"unknown controller kind {kind!r} (known: {tuple(LAWS)})")
         self.kind = int(kind)
 
     def __repr__(self) -> str:
@@ -125,23 +159,8 @@ def _law_step(law, t, x, ref, gains, p, cstate, dt, diag):
         return impl
     if not isinstance(law, LawType):
         return None
-    kind = law.kind
-    if kind == CASCADE:
-        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
-            return cascade_law(x, ref, gains, p, diag)
-    elif kind == PID:
-        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
-            return pid_law(x, ref, gains, p, cstate, dt, diag)
-    elif kind == LQR:
-        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
-            return lqr_law(x, ref, gains, p, cstate, dt, diag)
-    elif kind == CASCADE_PLUS:
-        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
-            return cascade_plus_law(x, ref, gains, p, cstate, dt, diag)
-    elif kind == CASCADE_ROBUST:
-        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
-            return cascade_robust_law(x, ref, gains, p, cstate, dt, diag)
-    else:
-        def impl(law, t, x, ref, gains, p, cstate, dt, diag):
-            return program_law(t, gains, dt, diag)
+    law_of_kind = LAWS[law.kind]
+
+    def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+        return law_of_kind(t, x, ref, gains, p, cstate, dt, diag)
     return impl
