@@ -48,7 +48,7 @@ def control_from_measurement(k: int, psi: float, phi: float, omega_m: float, ome
     xm[0], xm[1], xm[2], xm[3], xm[4], xm[5] = psi, phi, 0.0, 0.0, omega_m, omega_t
     estimate_rates(k, dt, opts, scratch)
     return law_step(law, k * dt, xm, scratch[SCRATCH_REF], gains, p_ctrl, cstate, dt,
-                           scratch[SCRATCH_DIAG])
+                    scratch[SCRATCH_DIAG])
 
 
 @leaf_kernel
