@@ -145,29 +145,12 @@ def simulate(
             raise ValueError("record_file needs a compiled controller (a name or a "
                              "ControllerDesign), not a Python callable")
         return _simulate_python(cfg, controller, record_every)
-    n = cfg.n_steps
-    if record_file is not None or n // record_every + 1 > MAX_RECORD_ROWS:
+    rows = cfg.n_steps // record_every + 1
+    if record_file is not None or rows > MAX_RECORD_ROWS:
         return simulate_long(cfg, record_every, record_file, MAX_RECORD_ROWS)
-    record = np.empty((n // record_every + 1, L.N_SIGNALS))
-    metrics = np.empty(L.N_METRICS)
-    x = np.array(cfg.initial_state, dtype=np.float64)
-    p, ctrl, reference, opts = kernel_inputs(cfg)
-    # ``run_kernel`` from Python: its three parts, the kernels ``simulate_streamed`` (and so
-    # ``twinrotor simulate``) runs too, so that a first run compiles one of them, not two
-    start = time.perf_counter()  # one step on copies: compiles or loads the kernels
-    run_span(0, 1, x.copy(), p, (*ctrl[:3], ctrl[3].copy()), reference, (cfg.dt, 1, cfg.substeps),
-             opts, 0, record, start_run(opts))
-    jit = time.perf_counter() - start
-    start = time.perf_counter()
-    carry = start_run(opts)
-    status, step = run_span(0, n + 1, x, p, ctrl, reference, (cfg.dt, n, cfg.substeps), opts,
-                            record_every, record, carry)
-    if status == L.STATUS_OK:
-        finish_metrics(carry[1], n, cfg.dt, metrics)
-    wall = time.perf_counter() - start
-    _raise_on_status(status, step, cfg.dt, x)
-    metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
-    return Result(cfg, record, metric_values, x, wall, jit, record_every=record_every)
+    # one chunk holding the whole record: the kernels twinrotor simulate runs, the record
+    # filled in place
+    return _run_in_chunks(cfg, record_every, 1, (), rows)
 
 
 def _design(controller: str | ControllerDesign, cfg: SimulationConfig) -> ControllerDesign:
@@ -291,10 +274,18 @@ def simulate_streamed(cfg: SimulationConfig, *, record_every: int = 1, keep_ever
                         ("chunk_rows", chunk_rows)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return _run_in_chunks(cfg, record_every, keep_every, sinks, chunk_rows)
+
+
+def _run_in_chunks(cfg: SimulationConfig, record_every: int, keep_every: int,
+                   sinks: Sequence[Sink], chunk_rows: int) -> Result:
+    """``simulate_streamed`` on checked arguments (and ``simulate``'s one-chunk run)."""
     n, dt, substeps = cfg.n_steps, cfg.dt, cfg.substeps
     rows = n // record_every + 1
-    buffer = np.empty((min(chunk_rows, rows), L.N_SIGNALS))
     kept = np.empty(((rows - 1) // keep_every + 1, L.N_SIGNALS))
+    # one chunk keeping every row: the run writes straight into the record it returns
+    whole = keep_every == 1 and chunk_rows >= rows
+    buffer = kept if whole else np.empty((min(chunk_rows, rows), L.N_SIGNALS))
     x = np.array(cfg.initial_state, dtype=np.float64)
     p, ctrl, reference, opts = kernel_inputs(cfg)
     start = time.perf_counter()  # one step on copies: compiles or loads the kernels
@@ -312,9 +303,10 @@ def simulate_streamed(cfg: SimulationConfig, *, record_every: int = 1, keep_ever
                                 opts, record_every, block, carry)
         wall += time.perf_counter() - start
         _raise_on_status(status, step, dt, x)
-        first = -(-r0 // keep_every)
-        taken = block[first * keep_every - r0::keep_every]
-        kept[first:first + taken.shape[0]] = taken
+        if not whole:
+            first = -(-r0 // keep_every)
+            taken = block[first * keep_every - r0::keep_every]
+            kept[first:first + taken.shape[0]] = taken
         for sink in sinks:
             sink(r0, block)
     metrics = np.empty(L.N_METRICS)
