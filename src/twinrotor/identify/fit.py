@@ -55,7 +55,7 @@ import numpy as np
 from twinrotor.control.dispatch import PROGRAM, STATE_SIZE, Law
 from twinrotor.identify.data import Log
 from twinrotor.identify.lumps import LUMPS, apply_lumps
-from twinrotor.identify.prefit import WINDOW, equation_error, smooth
+from twinrotor.identify.prefit import equation_error, smooth
 from twinrotor.model.plant import LOCKS
 from twinrotor.parameters import ParameterError, Parameters
 from twinrotor.references import PaperReference
@@ -201,11 +201,10 @@ class _Problem:
             x0 = np.zeros((starts.size, 6))
             x0[:, 4] = rotors[starts, CHANNEL_COLUMN["omega_m"]]
             x0[:, 5] = rotors[starts, CHANNEL_COLUMN["omega_t"]]
-            window = max(5, round(WINDOW / full.dt) | 1)
             for i, c in enumerate(("psi", "phi")):
                 y = full.data[c]
-                x0[:, i] = smooth(y, window, full.dt)[starts * q]
-                x0[:, 2 + i] = smooth(y, window, full.dt, deriv=1)[starts * q]
+                x0[:, i] = smooth(y, full.dt)[starts * q]
+                x0[:, 2 + i] = smooth(y, full.dt, deriv=1)[starts * q]
             index = starts[:, None] + np.arange(size + 1)[None, :]
             index = np.minimum(index, log.n_steps)
             u = np.column_stack([log.data["u_m"], log.data["u_t"]])

@@ -43,29 +43,29 @@ WINDOW = 0.15  # s, Savitzky-Golay window of the pre-fit
 DEADBAND = 0.02  # rad/s, |rate| below which the Coulomb sign counts as 0 (at rest)
 
 
-def smooth(y: np.ndarray, window: int, dt: float, deriv: int = 0) -> np.ndarray:
-    """Savitzky-Golay fit of order 3 over ``window`` samples (its ``deriv``-th derivative).
+def smooth(y: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
+    """Savitzky-Golay fit of order 3 over ``WINDOW`` s of samples dt apart (an odd count,
+    at least 5), or its ``deriv``-th derivative.
 
     scipy.signal is imported here rather than with the module: it takes about 1.5 s to
     import, and ``import twinrotor`` (every CLI start) imports this package.
     """
     from scipy.signal import savgol_filter
 
+    window = max(5, round(WINDOW / dt) | 1)
     return savgol_filter(y, window, 3, deriv=deriv, delta=dt, mode="interp")
 
 
 def _regressors(log: Log, params: Parameters, rotors: np.ndarray) -> tuple[np.ndarray, dict]:
     """(filtered acceleration times the inertia ratio, {lump: filtered regressor})."""
     d = log.data
-    n = max(5, round(WINDOW / log.dt) | 1)
-
     w_m, w_t = rotors[:, 0], rotors[:, 1]
     dw_m, dw_t = np.gradient(w_m, log.dt), np.gradient(w_t, log.dt)
     om_m, om_t = w_m * np.abs(w_m), w_t * np.abs(w_t)
     pos_m, pos_t = w_m >= 0.0, w_t >= 0.0
     if log.lock == "phi":
         psi = d["psi"]
-        rate, acc = smooth(psi, n, log.dt, 1), smooth(psi, n, log.dt, 2)
+        rate, acc = smooth(psi, log.dt, 1), smooth(psi, log.dt, 2)
         sgn = np.where(np.abs(rate) < DEADBAND, 0.0, np.sign(rate))
         reg = {"t_m_pos": om_m * pos_m, "t_m_neg": om_m * ~pos_m, "r_t": -om_t,
                "g_c": -np.cos(psi), "g_s": -np.sin(psi), "v_psi": -rate, "c_psi": -sgn,
@@ -73,7 +73,7 @@ def _regressors(log: Log, params: Parameters, rotors: np.ndarray) -> tuple[np.nd
         lhs = acc
     else:
         phi, psi_l = d["phi"], float(np.median(d["psi"]))
-        rate, acc = smooth(phi, n, log.dt, 1), smooth(phi, n, log.dt, 2)
+        rate, acc = smooth(phi, log.dt, 1), smooth(phi, log.dt, 2)
         sgn = np.where(np.abs(rate) < DEADBAND, 0.0, np.sign(rate))
         c = math.cos(psi_l)
         rho = mass_matrix(np.array([psi_l, 0.0]), params)[1, 1] / mass_matrix(
@@ -82,7 +82,7 @@ def _regressors(log: Log, params: Parameters, rotors: np.ndarray) -> tuple[np.nd
                "r_m_pos": -c * om_m * pos_m, "r_m_neg": -c * om_m * ~pos_m,
                "k_m": c * dw_m, "k_c": -(phi - params.phi_0), "v_phi": -rate, "c_phi": -sgn}
         lhs = rho * acc
-    return lhs, {k: (v if k in ("v_psi", "v_phi") else smooth(v.astype(float), n, log.dt))
+    return lhs, {k: (v if k in ("v_psi", "v_phi") else smooth(v.astype(float), log.dt))
                  for k, v in reg.items()}
 
 
