@@ -204,6 +204,19 @@ def test_record_file_holds_the_full_record(tmp_path):
         twinrotor.simulate(cfg, record_file=tmp_path / "x.csv")
 
 
+def test_record_file_is_never_replaced_unless_asked(tmp_path):
+    cfg = rough("cascade")
+    path = tmp_path / "mine.parquet"
+    path.write_bytes(b"a user's earlier run")
+    with pytest.raises(FileExistsError, match=r"'.*mine\.parquet' already exists.*overwrite=True"):
+        twinrotor.simulate(cfg, record_file=path)
+    assert path.read_bytes() == b"a user's earlier run" and sorted(tmp_path.iterdir()) == [path]
+    result = twinrotor.simulate(cfg, record_file=path, overwrite=True)
+    assert pq.read_metadata(path).num_rows == result.record.shape[0]
+    with pytest.raises(FileNotFoundError, match=r"folder '.*nowhere' does not exist"):
+        twinrotor.simulate(cfg, record_file=tmp_path / "nowhere" / "r.parquet")
+
+
 def test_long_record_is_decimated_with_a_warning(monkeypatch, tmp_path):
     cfg = rough("cascade")  # 3001 rows
     whole = twinrotor.simulate(cfg)

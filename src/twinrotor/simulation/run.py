@@ -105,6 +105,7 @@ def simulate(
     controller: str | ControllerDesign | Callable[[float, np.ndarray], np.ndarray] | None = None,
     record_every: int = 1,
     record_file: str | Path | None = None,
+    overwrite: bool = False,
 ) -> Result:
     """Simulate one closed-loop run; by default the paper's Section 4 scenario over 400 s.
 
@@ -126,9 +127,11 @@ def simulate(
     ``record_file="run.parquet"`` to stream the full record to that Parquet file (the
     columns of ``trajectory.parquet``, written under a temporary name and renamed when
     complete; ``result.record_file`` is its path); ``result.record`` then holds the same
-    rows as without it, and no warning. Shorter runs without ``record_file`` are done as
-    before, in one call, the whole record in memory. A Python controller's run keeps
-    every sample in memory (it is about 100x slower: long runs are for compiled ones).
+    rows as without it, and no warning. An existing ``record_file`` is never replaced
+    unless ``overwrite=True`` (FileExistsError before the run). Shorter runs without
+    ``record_file`` are done as before, in one call, the whole record in memory. A Python
+    controller's run keeps every sample in memory (it is about 100x slower: long runs are
+    for compiled ones).
     """
     cfg = resolve_config(config, duration=duration, dt=dt, preset=preset)
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
@@ -147,7 +150,7 @@ def simulate(
         return _simulate_python(cfg, controller, record_every)
     rows = cfg.n_steps // record_every + 1
     if record_file is not None or rows > MAX_RECORD_ROWS:
-        return simulate_long(cfg, record_every, record_file, MAX_RECORD_ROWS)
+        return simulate_long(cfg, record_every, record_file, MAX_RECORD_ROWS, overwrite)
     # one chunk holding the whole record: the kernels twinrotor simulate runs, the record
     # filled in place
     return _run_in_chunks(cfg, record_every, 1, (), rows)
@@ -316,7 +319,7 @@ def _run_in_chunks(cfg: SimulationConfig, record_every: int, keep_every: int,
 
 
 def simulate_long(cfg: SimulationConfig, record_every: int, record_file: str | Path | None,
-                  max_rows: int = MAX_RECORD_ROWS) -> Result:
+                  max_rows: int = MAX_RECORD_ROWS, overwrite: bool = False) -> Result:
     """``simulate`` for a record of more than ``max_rows`` rows, or with a
     ``record_file``: the full record streamed to that Parquet file (written under a
     temporary name, renamed when complete), at most ``max_rows`` evenly spaced rows of it
@@ -335,6 +338,12 @@ def simulate_long(cfg: SimulationConfig, record_every: int, record_file: str | P
     path = Path(record_file)
     if path.suffix != ".parquet":
         raise ValueError(f"record_file must name a .parquet file, got {str(record_file)!r}")
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"record_file {str(path)!r} already exists (pass overwrite=True "
+                              "to replace it)")
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"record_file {str(path)!r}: folder {str(path.parent)!r} "
+                                "does not exist")
     tmp = path.with_name(f".tmp-{path.name}")
     try:
         with TrajectoryWriter(cfg, parquet=tmp) as writer:
