@@ -244,21 +244,22 @@ def rk4_step(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: fl
     d0, d1, d2, d3, d4, d5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     s0, s1, s2, s3, s4, s5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     for stage in range(4):
-        if stage == 0:
-            d0, d1, d2, d3, d4, d5 = _rhs(x0, x1, x2, x3, x4, x5, u_m, u_t, p, tau_psi,
-                                          tau_phi, lock)
+        # one call site of the inlined right-hand side: the stage's state is selected,
+        # x itself at the first stage (not x + 0 * d, which would turn -0.0 into 0.0)
+        f = h if stage == 3 else hh
+        first = stage == 0
+        d0, d1, d2, d3, d4, d5 = _rhs(
+            x0 if first else x0 + f * d0, x1 if first else x1 + f * d1,
+            x2 if first else x2 + f * d2, x3 if first else x3 + f * d3,
+            x4 if first else x4 + f * d4, x5 if first else x5 + f * d5,
+            u_m, u_t, p, tau_psi, tau_phi, lock)
+        if first:
             s0, s1, s2, s3, s4, s5 = d0, d1, d2, d3, d4, d5
+        elif stage == 3:
+            s0, s1, s2, s3, s4, s5 = s0 + d0, s1 + d1, s2 + d2, s3 + d3, s4 + d4, s5 + d5
         else:
-            f = h if stage == 3 else hh
-            d0, d1, d2, d3, d4, d5 = _rhs(x0 + f * d0, x1 + f * d1, x2 + f * d2, x3 + f * d3,
-                                          x4 + f * d4, x5 + f * d5, u_m, u_t, p, tau_psi,
-                                          tau_phi, lock)
-            w = 1.0 if stage == 3 else 2.0
-            if stage == 3:
-                s0, s1, s2, s3, s4, s5 = s0 + d0, s1 + d1, s2 + d2, s3 + d3, s4 + d4, s5 + d5
-            else:
-                s0, s1, s2 = s0 + w * d0, s1 + w * d1, s2 + w * d2
-                s3, s4, s5 = s3 + w * d3, s4 + w * d4, s5 + w * d5
+            s0, s1, s2 = s0 + 2.0 * d0, s1 + 2.0 * d1, s2 + 2.0 * d2
+            s3, s4, s5 = s3 + 2.0 * d3, s4 + 2.0 * d4, s5 + 2.0 * d5
     h6 = h / 6.0
     x[0] += h6 * s0
     x[1] += h6 * s1
