@@ -41,14 +41,21 @@ def add_parser(sub) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from twinrotor import limits
-    from twinrotor.output import atomic_folder, simulate_to_folder
-    from twinrotor.plotting import thinning
+    from twinrotor.simulation.precompile import compile_in_parallel
     from twinrotor.simulation.run import resolve_config
 
     cfg = resolve_config(args.config, duration=args.duration, dt=args.dt, preset=args.preset)
     if args.record is not None:
         cfg = cfg.replace(record=args.record)
+    with compile_in_parallel(cfg):  # on an empty kernel cache, a helper on the other core
+        return _simulate_to_folder(args, cfg)
+
+
+def _simulate_to_folder(args: argparse.Namespace, cfg) -> int:
+    from twinrotor import limits
+    from twinrotor.output import atomic_folder, simulate_to_folder
+    from twinrotor.plotting import thinning
+
     warning = limits.reference_beyond_stops(cfg)
     if warning:
         print(f"twinrotor: warning: {warning}", file=sys.stderr)

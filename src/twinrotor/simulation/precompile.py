@@ -1,0 +1,130 @@
+"""Compile the run loop's larger callees in a second process, while this one compiles the
+loop itself: a first run on an empty kernel cache uses both cores instead of one.
+
+numba compiles in one thread. On an empty cache a first ``simulate`` compiles ~40
+kernels one after the other, and about half of that time goes to four kernels that
+the run loop (``kernel.span_loop``) calls as separate functions: the rate estimator,
+the controller law, the RK4 step and the metric accumulators. Each is cached on its own.
+A helper process (:func:`start_helper`) calls them once with the argument types that
+the loop passes them, so their compiled code is in numba's on-disk cache when the
+loop's own compilation reaches them. They are then loaded instead of compiled. Results
+cannot change: the helper only fills the cache, the same kernels with the same types.
+If the helper is late, this process compiles the kernel itself, as it would without
+a helper.
+
+``tests/test_precompile.py`` checks that a run after the helper loads these kernels
+instead of compiling them, which would fail if their types in the loop drifted from
+the helper's. ``benchmarks/bench_cold_start.py`` measures the gain.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+
+# the built-in compiled kinds (control.dispatch); a program's law is small
+_KINDS = (0, 1, 2, 3, 4)
+
+
+def cache_is_cold() -> bool:
+    """True when the run loop has never been compiled into this source's kernel cache."""
+    folder = numba.config.CACHE_DIR
+    return bool(folder) and not any(Path(folder).rglob("kernel.span_loop-*.nbi"))
+
+
+def helper_spec(cfg: Any) -> dict[str, Any] | None:
+    """What the helper needs to know of a run config (None: nothing to compile ahead)."""
+    ctrl = cfg.controller
+    if ctrl.kind not in _KINDS:
+        return None
+    return {
+        "kind": int(ctrl.kind),
+        "gains": ctrl.gains_vector().tolist(),
+        "params": cfg.params.to_vector().tolist(),
+        "controller_params": ctrl.params_vector().tolist(),
+        "controller_state": ctrl.initial_state().tolist(),
+        "options": cfg.options.to_vector().tolist(),
+        "dt": float(cfg.dt),
+        "substeps": int(cfg.substeps),
+    }
+
+
+def start_helper(cfg: Any) -> subprocess.Popen | None:
+    """Start the helper process for ``cfg`` if the cache is cold and there is a second
+    core; None otherwise, if it cannot be started, or with the environment variable
+    ``TWINROTOR_COMPILE_HELPER=0``."""
+    spec = helper_spec(cfg)
+    if os.environ.get("TWINROTOR_COMPILE_HELPER") == "0":
+        return None
+    if spec is None or (os.cpu_count() or 1) < 2 or not cache_is_cold():
+        return None
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "twinrotor.simulation.precompile"],
+            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        proc.stdin.write(json.dumps(spec).encode())
+        proc.stdin.close()
+    except OSError:
+        return None
+    return proc
+
+
+@contextlib.contextmanager
+def compile_in_parallel(cfg: Any) -> Iterator[None]:
+    """Run the block (this process' compilation) with the helper working alongside;
+    the helper is stopped when the block ends (what it has not done by then, this
+    process has compiled itself)."""
+    proc = start_helper(cfg)
+    try:
+        yield
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def compile_callees(spec: dict[str, Any]) -> None:
+    """Call the run loop's separately compiled callees once, with the loop's argument
+    types (C-contiguous float64 arrays, int64 counters, float64 scalars).
+
+    The order is the one that saves this process most: the loop's compilation, which
+    starts about 3 s earlier (this process first imports twinrotor), reaches the rate
+    estimator (1 s to compile), the law (2.5 s for the cascade), the RK4 step (3 s) and
+    the accumulators (1 s) at about the same time; the largest come first, the
+    estimator, which the loop reaches first, last."""
+    from twinrotor.control.dispatch import DIAG_SIZE, LAWS
+    from twinrotor.model.plant import rk4_step
+    from twinrotor.simulation import estimators
+    from twinrotor.simulation.layout import N_METRICS, N_SIGNALS
+    from twinrotor.simulation.online_metrics import N_ACC, accumulate, finish_metrics
+
+    def vector(values: list[float]) -> np.ndarray:
+        return np.array(values, dtype=np.float64)
+
+    p, opts = vector(spec["params"]), vector(spec["options"])
+    dt = float(spec["dt"])
+    x = np.array([0.1, 0.0, 0.0, 0.0, 100.0, 50.0])
+    diag = np.full(DIAG_SIZE, np.nan)
+    rk4_step(x.copy(), 0.0, 0.0, p, 0.0, 0.0, dt / spec["substeps"], np.empty((5, 6)),
+             np.int64(0))
+    LAWS[spec["kind"]](0.0, x.copy(), np.zeros(6), vector(spec["gains"]),
+                       vector(spec["controller_params"]), vector(spec["controller_state"]),
+                       dt, diag)  # fmt: skip
+    acc, row = np.zeros(N_ACC), np.zeros(N_SIGNALS)
+    accumulate(acc, np.int64(0), row, 2.5, 20.0, 0.01)
+    finish_metrics(acc, np.int64(1), dt, np.empty(N_METRICS))
+    estimators.estimate_rates(np.int64(0), x.copy(), dt, opts, diag,
+                              np.zeros(estimators.EST_SIZE))
+
+if __name__ == "__main__":
+    compile_callees(json.load(sys.stdin))

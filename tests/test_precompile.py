@@ -1,0 +1,66 @@
+"""The cold-start helper (``simulation.precompile``): what it compiles is what the run loop
+then loads, and it never outlives the command that started it."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numba
+import pytest
+
+import twinrotor
+from twinrotor.config import SimulationConfig
+from twinrotor.simulation import precompile
+from twinrotor.simulation.run import resolve_config
+
+# the kernels the helper compiles, as numba names their cache files
+CALLEES = ("estimate_rates", "rk4_step", "accumulate", "finish_metrics")
+LAW_OF = {"cascade": "cascade_law", "cascade-robust": "cascade_robust_law"}
+
+
+def _env(cache) -> dict[str, str]:
+    return {**os.environ, "NUMBA_CACHE_DIR": str(cache), "NUMBA_DEBUG_CACHE": "1"}
+
+
+@pytest.mark.parametrize("controller", sorted(LAW_OF))
+def test_a_run_after_the_helper_loads_its_kernels_instead_of_compiling_them(tmp_path,
+                                                                             controller):
+    cfg = resolve_config({"controller": {"kind": controller}}, duration=0.01)
+    spec = json.dumps(precompile.helper_spec(cfg))
+    subprocess.run([sys.executable, "-m", "twinrotor.simulation.precompile"], input=spec,
+                   text=True, check=True, capture_output=True, env=_env(tmp_path))
+    code = ("import twinrotor; twinrotor.simulate({'controller': {'kind': "
+            f"{controller!r}}}}}, duration=0.01)")
+    out = subprocess.run([sys.executable, "-c", code], text=True, check=True,
+                         capture_output=True, env=_env(tmp_path)).stdout
+    for name in (*CALLEES, LAW_OF[controller]):
+        loaded = re.search(rf"data loaded from .*\.{name}-\d+\.", out)
+        saved = re.search(rf"data saved to .*\.{name}-\d+\.", out)
+        assert loaded and not saved, f"{name}: the run compiled it again"
+    assert re.search(r"data saved to .*\.span_loop-\d+\.", out)  # the loop itself: compiled
+
+
+def test_no_helper_on_a_warm_cache():
+    twinrotor.simulate(duration=0.01)  # the loop is now in this cache
+    assert not precompile.cache_is_cold()
+    assert precompile.start_helper(SimulationConfig(duration=0.01)) is None
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="the helper needs a second core")
+def test_the_helper_is_stopped_when_the_command_ends(tmp_path, monkeypatch):
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))  # looks cold
+    started = []
+    real = precompile.start_helper
+
+    def spy(cfg):
+        started.append(real(cfg))
+        return started[-1]
+
+    monkeypatch.setattr(precompile, "start_helper", spy)
+    with precompile.compile_in_parallel(SimulationConfig(duration=0.01)):
+        assert started[0] is not None and started[0].poll() is None  # working
+    assert started[0].returncode is not None  # stopped with the block
