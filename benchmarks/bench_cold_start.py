@@ -2,6 +2,7 @@
 
 Run:  python benchmarks/bench_cold_start.py [--rounds 3] [--no-plots]
       python benchmarks/bench_cold_start.py --rev REV [--rounds 3]   (REV against this checkout)
+      python benchmarks/bench_cold_start.py --no-helper [--rounds 3]  (without the helper, too)
 
 Each measurement is a fresh process ``python -m twinrotor.cli simulate --out TMP`` (the
 paper's 400 s run, Figures 6-11 included unless ``--no-plots``) with ``NUMBA_CACHE_DIR``
@@ -47,12 +48,14 @@ def _run(env: dict, out: Path, plots: bool) -> dict:
     return {"wall_s": wall, "cpu_s": cpu}
 
 
-def measure(src: Path | None = None, plots: bool = True) -> dict:
+def measure(src: Path | None = None, plots: bool = True, helper: bool = True) -> dict:
     """One cold and one warm ``twinrotor simulate`` (``src``: a package source folder to
-    run instead of the installed checkout)."""
+    run instead of the installed checkout; ``helper`` False: without the compile helper
+    of ``simulation.precompile``)."""
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp / "cache")}
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp / "cache"),
+               "TWINROTOR_COMPILE_HELPER": "1" if helper else "0"}
         if src is not None:
             env["PYTHONPATH"] = str(src)
         cold = _run(env, tmp / "cold", plots)
@@ -95,10 +98,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--no-plots", action="store_true", help="without the figures")
     ap.add_argument("--rev", help="also a git revision's sources, alternating with this one")
+    ap.add_argument("--no-helper", action="store_true",
+                    help="also this checkout without the compile helper, alternating")
     args = ap.parse_args(argv)
     plots = not args.no_plots
     print(f"load before: {_load()}")
-    if args.rev is None:
+    if args.no_helper:
+        off: list[dict] = []
+        on: list[dict] = []
+        for _ in range(args.rounds):
+            off.append(measure(None, plots, helper=False))
+            on.append(measure(None, plots))
+        print("without the helper: " + describe(summarize(off, plots)))
+        print("this: " + describe(summarize(on, plots)))
+    elif args.rev is None:
         print("this: " + describe(cold_start(args.rounds, plots)))
     else:
         with tempfile.TemporaryDirectory() as tmp:
