@@ -26,6 +26,12 @@ def _env(cache) -> dict[str, str]:
     return {**os.environ, "NUMBA_CACHE_DIR": str(cache), "NUMBA_DEBUG_CACHE": "1"}
 
 
+# the run of one call (twinrotor simulate, compare) and a batch (twinrotor montecarlo)
+RUNS = {"cascade": "twinrotor.simulate({'controller': {'kind': 'cascade'}}, duration=0.01)",
+        "cascade-robust": "twinrotor.simulate_batch({'controller': {'kind': "
+                          "'cascade-robust'}}, n_runs=2, duration=0.01)"}
+
+
 @pytest.mark.parametrize("controller", sorted(LAW_OF))
 def test_a_run_after_the_helper_loads_its_kernels_instead_of_compiling_them(tmp_path,
                                                                              controller):
@@ -33,10 +39,9 @@ def test_a_run_after_the_helper_loads_its_kernels_instead_of_compiling_them(tmp_
     spec = json.dumps(precompile.helper_spec(cfg))
     subprocess.run([sys.executable, "-m", "twinrotor.simulation.precompile"], input=spec,
                    text=True, check=True, capture_output=True, env=_env(tmp_path))
-    code = ("import twinrotor; twinrotor.simulate({'controller': {'kind': "
-            f"{controller!r}}}}}, duration=0.01)")
-    out = subprocess.run([sys.executable, "-c", code], text=True, check=True,
-                         capture_output=True, env=_env(tmp_path)).stdout
+    out = subprocess.run([sys.executable, "-c", "import twinrotor; " + RUNS[controller]],
+                         text=True, check=True, capture_output=True,
+                         env=_env(tmp_path)).stdout
     for name in (*CALLEES, LAW_OF[controller]):
         loaded = re.search(rf"data loaded from .*\.{name}-\d+\.", out)
         saved = re.search(rf"data saved to .*\.{name}-\d+\.", out)
@@ -50,14 +55,22 @@ def test_no_helper_on_a_warm_cache():
     assert precompile.start_helper(SimulationConfig(duration=0.01)) is None
 
 
+def test_the_helper_has_the_law_of_every_design():
+    from twinrotor.control.designs import LqrController, PidController
+
+    spec = precompile.helper_spec(SimulationConfig(), [PidController(), LqrController()])
+    assert [law["kind"] for law in spec["laws"]] == [0, 1, 2]  # cascade, PID, LQR
+    assert len(spec["laws"][2]["gains"]) == LqrController().gains_vector().size
+
+
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="the helper needs a second core")
 def test_the_helper_is_stopped_when_the_command_ends(tmp_path, monkeypatch):
     monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))  # looks cold
     started = []
     real = precompile.start_helper
 
-    def spy(cfg):
-        started.append(real(cfg))
+    def spy(cfg, controllers=()):
+        started.append(real(cfg, controllers))
         return started[-1]
 
     monkeypatch.setattr(precompile, "start_helper", spy)

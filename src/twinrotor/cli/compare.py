@@ -73,6 +73,7 @@ def _compare(args: argparse.Namespace) -> int:
 
     from twinrotor.compare import compare, default_scenarios
     from twinrotor.output import atomic_folder
+    from twinrotor.simulation.precompile import compile_in_parallel
     from twinrotor.simulation.run import simulate
 
     designs = _designs(args)
@@ -86,7 +87,8 @@ def _compare(args: argparse.Namespace) -> int:
                                   f"(known: {', '.join(known)})")
         scenarios = [known[n] for n in wanted]
     records: dict = {}
-    with atomic_folder(args.out, command="compare", overwrite=args.overwrite) as stage:
+    with (compile_in_parallel(SimulationConfig(), list(designs.values())),
+          atomic_folder(args.out, command="compare", overwrite=args.overwrite) as stage):
         with notice_if_slow():
             simulate(SimulationConfig(duration=0.01))  # compile or load the kernels
         with tqdm(total=len(designs) * len(scenarios), desc="compare", unit="run",

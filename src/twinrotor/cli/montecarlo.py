@@ -63,19 +63,21 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def montecarlo(args: argparse.Namespace) -> int:
     """Handler of ``twinrotor montecarlo``; returns the exit code (130 on Ctrl-C)."""
     from twinrotor.montecarlo import MonteCarloInterrupted, run_montecarlo
+    from twinrotor.simulation.precompile import compile_in_parallel
 
     if args.resume and args.out is None:
         raise ValueError("--resume needs --out, the folder of the interrupted study")
     out = args.out or default_out("montecarlo")
     try:
-        result = run_montecarlo(
-            args.config, runs=args.runs, seed=args.seed, uncertainty=args.uncertainty,
-            distribution=args.distribution, initial_spread=args.initial_spread,
-            band=args.band, after=args.after, duration=args.duration,
-            scheduler=args.scheduler, chunk_size=args.chunk_size, threads=args.threads,
-            progress=not args.no_progress, out_dir=out, csv=args.csv,
-            plots=not args.no_plots, overwrite=args.overwrite, resume=args.resume,
-        )  # fmt: skip
+        with compile_in_parallel(_base_config(args)):
+            result = run_montecarlo(
+                args.config, runs=args.runs, seed=args.seed, uncertainty=args.uncertainty,
+                distribution=args.distribution, initial_spread=args.initial_spread,
+                band=args.band, after=args.after, duration=args.duration,
+                scheduler=args.scheduler, chunk_size=args.chunk_size, threads=args.threads,
+                progress=not args.no_progress, out_dir=out, csv=args.csv,
+                plots=not args.no_plots, overwrite=args.overwrite, resume=args.resume,
+            )  # fmt: skip
     except MonteCarloInterrupted as exc:
         print(f"twinrotor: {exc}; finish it with --resume --out {out}", file=sys.stderr)
         return INTERRUPTED
@@ -89,3 +91,18 @@ def montecarlo(args: argparse.Namespace) -> int:
               "were on disk")
     print(f"files written to {out}/")
     return 0
+
+
+def _base_config(args: argparse.Namespace):
+    """The study's run config for the compile helper; None (no helper) for a Dask
+    scheduler, whose workers compile for themselves, or a file ``run_montecarlo`` will
+    refuse with its own message."""
+    from twinrotor.config import SimulationConfig
+    from twinrotor.montecarlo.settings import load_study
+
+    if args.scheduler is not None:
+        return None
+    try:
+        return SimulationConfig() if args.config is None else load_study(args.config)[0]
+    except Exception:
+        return None

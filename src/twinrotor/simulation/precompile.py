@@ -10,11 +10,12 @@ the loop passes them, so their compiled code is in numba's on-disk cache when th
 loop's own compilation reaches them. They are then loaded instead of compiled. Results
 cannot change: the helper only fills the cache, the same kernels with the same types.
 If the helper is late, this process compiles the kernel itself, as it would without
-a helper.
+a helper. The CLI's ``simulate``, ``compare`` (the law of every design compared) and
+``montecarlo`` (local runs; Dask workers compile for themselves) start one.
 
 ``tests/test_precompile.py`` checks that a run after the helper loads these kernels
 instead of compiling them, which would fail if their types in the loop drifted from
-the helper's. ``benchmarks/bench_cold_start.py`` measures the gain.
+the helper's. ``benchmarks/bench_cold_start.py --no-helper`` measures the gain.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,28 +42,32 @@ def cache_is_cold() -> bool:
     return bool(folder) and not any(Path(folder).rglob("kernel.span_loop-*.nbi"))
 
 
-def helper_spec(cfg: Any) -> dict[str, Any] | None:
-    """What the helper needs to know of a run config (None: nothing to compile ahead)."""
-    ctrl = cfg.controller
-    if ctrl.kind not in _KINDS:
+def helper_spec(cfg: Any, controllers: Sequence[Any] = ()) -> dict[str, Any] | None:
+    """What the helper needs to know of a run config and of the other controller designs
+    the command will run (None: nothing to compile ahead)."""
+    laws = [{"kind": int(c.kind), "gains": c.gains_vector().tolist(),
+             "controller_params": c.params_vector().tolist(),
+             "controller_state": c.initial_state().tolist()}
+            for c in (cfg.controller, *controllers) if c.kind in _KINDS]
+    if not laws:
         return None
     return {
-        "kind": int(ctrl.kind),
-        "gains": ctrl.gains_vector().tolist(),
+        "laws": laws,
         "params": cfg.params.to_vector().tolist(),
-        "controller_params": ctrl.params_vector().tolist(),
-        "controller_state": ctrl.initial_state().tolist(),
         "options": cfg.options.to_vector().tolist(),
         "dt": float(cfg.dt),
         "substeps": int(cfg.substeps),
     }
 
 
-def start_helper(cfg: Any) -> subprocess.Popen | None:
-    """Start the helper process for ``cfg`` if the cache is cold and there is a second
-    core; None otherwise, if it cannot be started, or with the environment variable
+def start_helper(cfg: Any, controllers: Sequence[Any] = ()) -> subprocess.Popen | None:
+    """Start the helper process for ``cfg`` (and the laws of ``controllers``, designs the
+    command runs too) if the cache is cold and there is a second core; None otherwise, if
+    it cannot be started, for ``cfg`` None, or with the environment variable
     ``TWINROTOR_COMPILE_HELPER=0``."""
-    spec = helper_spec(cfg)
+    if cfg is None:
+        return None
+    spec = helper_spec(cfg, controllers)
     if os.environ.get("TWINROTOR_COMPILE_HELPER") == "0":
         return None
     if spec is None or (os.cpu_count() or 1) < 2 or not cache_is_cold():
@@ -80,11 +85,11 @@ def start_helper(cfg: Any) -> subprocess.Popen | None:
 
 
 @contextlib.contextmanager
-def compile_in_parallel(cfg: Any) -> Iterator[None]:
+def compile_in_parallel(cfg: Any, controllers: Sequence[Any] = ()) -> Iterator[None]:
     """Run the block (this process' compilation) with the helper working alongside;
     the helper is stopped when the block ends (what it has not done by then, this
     process has compiled itself)."""
-    proc = start_helper(cfg)
+    proc = start_helper(cfg, controllers)
     try:
         yield
     finally:
@@ -117,9 +122,10 @@ def compile_callees(spec: dict[str, Any]) -> None:
     diag = np.full(DIAG_SIZE, np.nan)
     rk4_step(x.copy(), 0.0, 0.0, p, 0.0, 0.0, dt / spec["substeps"], np.empty((5, 6)),
              np.int64(0))
-    LAWS[spec["kind"]](0.0, x.copy(), np.zeros(6), vector(spec["gains"]),
-                       vector(spec["controller_params"]), vector(spec["controller_state"]),
-                       dt, diag)  # fmt: skip
+    for law in spec["laws"]:
+        LAWS[law["kind"]](0.0, x.copy(), np.zeros(6), vector(law["gains"]),
+                          vector(law["controller_params"]), vector(law["controller_state"]),
+                          dt, diag)  # fmt: skip
     acc, row = np.zeros(N_ACC), np.zeros(N_SIGNALS)
     accumulate(acc, np.int64(0), row, 2.5, 20.0, 0.01)
     finish_metrics(acc, np.int64(1), dt, np.empty(N_METRICS))
