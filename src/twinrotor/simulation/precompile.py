@@ -32,8 +32,10 @@ from typing import Any
 import numba
 import numpy as np
 
-# the built-in compiled kinds (control.dispatch); a program's law is small
-_KINDS = (0, 1, 2, 3, 4)
+from twinrotor.control.dispatch import CASCADE, CASCADE_PLUS, CASCADE_ROBUST, LQR, PID
+
+# the built-in compiled laws; a program's (a table of voltages) is small
+_KINDS = (CASCADE, PID, LQR, CASCADE_PLUS, CASCADE_ROBUST)
 
 
 def cache_is_cold() -> bool:
@@ -131,6 +133,7 @@ def compile_callees(spec: dict[str, Any]) -> None:
     finish_metrics(acc, np.int64(1), dt, np.empty(N_METRICS))
     estimators.estimate_rates(np.int64(0), x.copy(), dt, opts, diag,
                               np.zeros(estimators.EST_SIZE))
+
 
 if __name__ == "__main__":
     compile_callees(json.load(sys.stdin))
