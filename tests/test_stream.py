@@ -208,11 +208,16 @@ def test_record_file_is_never_replaced_unless_asked(tmp_path):
     cfg = rough("cascade")
     path = tmp_path / "mine.parquet"
     path.write_bytes(b"a user's earlier run")
+    beside = tmp_path / ".tmp-mine.parquet"  # a user's file where a fixed temp name would go
+    beside.write_bytes(b"also the user's")
     with pytest.raises(FileExistsError, match=r"'.*mine\.parquet' already exists.*overwrite=True"):
         twinrotor.simulate(cfg, record_file=path)
-    assert path.read_bytes() == b"a user's earlier run" and sorted(tmp_path.iterdir()) == [path]
+    assert path.read_bytes() == b"a user's earlier run"
+    assert sorted(tmp_path.iterdir()) == [beside, path]
     result = twinrotor.simulate(cfg, record_file=path, overwrite=True)
     assert pq.read_metadata(path).num_rows == result.record.shape[0]
+    assert beside.read_bytes() == b"also the user's"
+    assert sorted(tmp_path.iterdir()) == [beside, path]  # no temp file left
     with pytest.raises(FileNotFoundError, match=r"folder '.*nowhere' does not exist"):
         twinrotor.simulate(cfg, record_file=tmp_path / "nowhere" / "r.parquet")
 

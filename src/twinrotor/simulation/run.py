@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import tempfile
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -344,7 +345,10 @@ def simulate_long(cfg: SimulationConfig, record_every: int, record_file: str | P
     if not path.parent.is_dir():
         raise FileNotFoundError(f"record_file {str(path)!r}: folder {str(path.parent)!r} "
                                 "does not exist")
-    tmp = path.with_name(f".tmp-{path.name}")
+    # a name of our own beside the target (never a file of the user's), renamed when done
+    fd, name = tempfile.mkstemp(prefix=f".tmp-{path.name}.", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
     try:
         with TrajectoryWriter(cfg, parquet=tmp) as writer:
             result = simulate_streamed(cfg, record_every=record_every, keep_every=keep_every,
