@@ -58,8 +58,10 @@ def test_no_helper_on_a_warm_cache():
 def test_the_helper_has_the_law_of_every_design():
     from twinrotor.control.designs import LqrController, PidController
 
-    spec = precompile.helper_spec(SimulationConfig(), [PidController(), LqrController()])
-    assert [law["kind"] for law in spec["laws"]] == [0, 1, 2]  # cascade, PID, LQR
+    cascade = SimulationConfig().controller
+    spec = precompile.helper_spec(SimulationConfig(),
+                                  [PidController(), cascade, LqrController()])
+    assert [law["kind"] for law in spec["laws"]] == [0, 1, 2]  # cascade, PID, LQR, once each
     assert len(spec["laws"][2]["gains"]) == LqrController().gains_vector().size
 
 

@@ -47,10 +47,14 @@ def cache_is_cold() -> bool:
 def helper_spec(cfg: Any, controllers: Sequence[Any] = ()) -> dict[str, Any] | None:
     """What the helper needs to know of a run config and of the other controller designs
     the command will run (None: nothing to compile ahead)."""
-    laws = [{"kind": int(c.kind), "gains": c.gains_vector().tolist(),
+    first_of_kind = {}  # one design per kind: the law compiles once per kind
+    for c in (cfg.controller, *controllers):
+        if c.kind in _KINDS:
+            first_of_kind.setdefault(int(c.kind), c)
+    laws = [{"kind": kind, "gains": c.gains_vector().tolist(),
              "controller_params": c.params_vector().tolist(),
              "controller_state": c.initial_state().tolist()}
-            for c in (cfg.controller, *controllers) if c.kind in _KINDS]
+            for kind, c in first_of_kind.items()]
     if not laws:
         return None
     return {
@@ -67,12 +71,12 @@ def start_helper(cfg: Any, controllers: Sequence[Any] = ()) -> subprocess.Popen 
     command runs too) if the cache is cold and there is a second core; None otherwise, if
     it cannot be started, for ``cfg`` None, or with the environment variable
     ``TWINROTOR_COMPILE_HELPER=0``."""
-    if cfg is None:
+    if cfg is None or os.environ.get("TWINROTOR_COMPILE_HELPER") == "0":
+        return None
+    if (os.cpu_count() or 1) < 2 or not cache_is_cold():
         return None
     spec = helper_spec(cfg, controllers)
-    if os.environ.get("TWINROTOR_COMPILE_HELPER") == "0":
-        return None
-    if spec is None or (os.cpu_count() or 1) < 2 or not cache_is_cold():
+    if spec is None:
         return None
     try:
         proc = subprocess.Popen(
