@@ -303,3 +303,43 @@ def test_a_kill_while_streaming_leaves_only_what_the_cleanup_handles(tmp_path, s
                            capture_output=True, text=True, timeout=300)
     assert quick.returncode == 0, quick.stderr
     assert not staging.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["next"]
+
+
+def test_background_writer_keeps_what_it_was_given(tmp_path, monkeypatch):
+    """write() returns before the thread has written; the caller may reuse its buffer."""
+    import threading
+
+    from twinrotor.trajectory import TrajectoryWriter
+
+    cfg = rough("cascade")
+    gate = threading.Event()
+    real = TrajectoryWriter._write_parquet
+
+    def held(self, table):
+        assert gate.wait(10.0)
+        real(self, table)
+
+    monkeypatch.setattr(TrajectoryWriter, "_write_parquet", held)
+    block = np.arange(4.0 * L.N_SIGNALS).reshape(4, L.N_SIGNALS)
+    first = block.copy()
+    with TrajectoryWriter(cfg, csv=tmp_path / "t.csv", parquet=tmp_path / "t.parquet",
+                          background=True) as writer:
+        writer.write(0, block)
+        block[:] = -1.0  # the caller's buffer, reused for the next chunk
+        writer.write(4, block)
+        gate.set()
+    table = pq.read_table(tmp_path / "t.parquet")
+    written = np.column_stack([table[c].to_numpy() for c in L.SIGNALS])
+    np.testing.assert_array_equal(written, np.vstack([first, np.full_like(first, -1.0)]))
+    np.testing.assert_array_equal(pd.read_csv(tmp_path / "t.csv").to_numpy(), written)
+
+
+def test_background_writer_raises_the_threads_error(tmp_path):
+    from twinrotor.trajectory import TrajectoryWriter
+
+    writer = TrajectoryWriter(rough("cascade"), parquet=tmp_path / "t.parquet",
+                              background=True)
+    writer.write(0, np.zeros((3, 2)))  # too few columns: fails in the thread
+    with pytest.raises(IndexError):
+        writer.close()
+    assert writer._thread is None  # the thread was stopped all the same

@@ -16,6 +16,7 @@ Folders are written atomically and never replace a user's files: see
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 from twinrotor.folders import atomic_folder, check_out_folder
@@ -49,19 +50,29 @@ def write_result(result: Result, folder: Path, *, formats: tuple[str, ...] = ("c
 
 
 def simulate_to_folder(cfg, folder: Path, *, record_every: int = 1, csv_every: int = 1,
-                       keep_every: int = 1, chunk_rows: int | None = None) -> Result:
+                       keep_every: int = 1, chunk_rows: int | None = None,
+                       while_writing: Callable[[Result], object] | None = None) -> Result:
     """Run ``cfg`` in chunks (``simulation.run.simulate_streamed``), streaming its trajectory into
     ``folder`` as it goes: the files of :func:`write_result`, equal to those of the run
     made in one call, in bounded memory whatever the duration. Returns the Result with
-    every ``keep_every``-th row of the record (for the figures)."""
+    every ``keep_every``-th row of the record (for the figures).
+
+    The files are written by a thread of their own (``TrajectoryWriter(background=True)``)
+    while the run goes on; ``while_writing(result)``, if given, is called as soon as the
+    run has ended, while that thread finishes (``twinrotor simulate`` draws its figures
+    there). The function returns when both are done.
+    """
     from twinrotor.simulation.run import simulate_streamed
 
     folder = Path(folder)
     with TrajectoryWriter(cfg, csv=folder / "trajectory.csv",
-                          parquet=folder / "trajectory.parquet", csv_every=csv_every) as writer:
+                          parquet=folder / "trajectory.parquet", csv_every=csv_every,
+                          background=True) as writer:
         result = simulate_streamed(cfg, record_every=record_every, keep_every=keep_every,
                                    sinks=(writer.write,), chunk_rows=chunk_rows)
-    write_summary(result, folder)
+        write_summary(result, folder)
+        if while_writing is not None:
+            while_writing(result)
     return result
 
 

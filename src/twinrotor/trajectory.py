@@ -6,6 +6,8 @@ it depends on nothing but the record's layout, so the simulation can stream into
 
 from __future__ import annotations
 
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 from twinrotor.simulation.layout import SIGNALS
@@ -29,10 +31,18 @@ class TrajectoryWriter:
     ``csv_every``-th row of the record (counted from row 0, whatever the blocks) into the
     CSV. ``csv``/``parquet``: the file paths (None: not written). The files are complete
     when the ``with`` block (or ``close``) ends.
+
+    ``background=True`` writes in a thread of its own, so that the caller goes on (with
+    the next chunk of the run, or with the figures) while pyarrow encodes and writes,
+    which it does without the GIL: ``write`` copies the block and returns, at most
+    ``MAX_PENDING`` blocks wait, and an error of the thread is raised by the next
+    ``write`` or by ``close``. The files are the same.
     """
 
+    MAX_PENDING = 2  # blocks queued for the background thread (each a copy)
+
     def __init__(self, cfg, *, csv: Path | None = None, parquet: Path | None = None,
-                 csv_every: int = 1):
+                 csv_every: int = 1, background: bool = False):
         if isinstance(csv_every, bool) or not isinstance(csv_every, int) or csv_every < 1:
             raise ValueError(f"csv_every must be an integer >= 1, got {csv_every!r}")
         self.names = trajectory_columns(cfg)
@@ -40,6 +50,8 @@ class TrajectoryWriter:
         self.parquet = None if parquet is None else Path(parquet)
         self._parquet_writer = None
         self._csv = None
+        self._thread = ThreadPoolExecutor(1, "twinrotor-writer") if background else None
+        self._pending: deque[Future] = deque()
         if csv is not None:
             # open across write() calls, closed by close(); a plain header, then the values
             # as pyarrow writes them
@@ -47,6 +59,15 @@ class TrajectoryWriter:
             self._csv.write((",".join(self.names) + "\n").encode())
 
     def write(self, first_row: int, block) -> None:
+        if self._thread is None:
+            self._write(first_row, block)
+            return
+        while self._pending and (self._pending[0].done()
+                                 or len(self._pending) >= self.MAX_PENDING):
+            self._pending.popleft().result()  # raises what the thread raised
+        self._pending.append(self._thread.submit(self._write, first_row, block.copy()))
+
+    def _write(self, first_row: int, block) -> None:
         if self._csv is not None:
             rows = block[(-first_row) % self.csv_every::self.csv_every]
             if rows.shape[0]:
@@ -62,6 +83,18 @@ class TrajectoryWriter:
         self._parquet_writer.write_table(table)
 
     def close(self) -> None:
+        try:
+            while self._pending:
+                self._pending.popleft().result()
+        finally:
+            self._close_files()
+
+    def _close_files(self) -> None:
+        if self._thread is not None:
+            for future in self._pending:  # after an error: what is still queued is dropped
+                future.cancel()
+            self._thread.shutdown(wait=True)
+            self._thread = None
         if self._csv is not None:
             self._csv.close()
             self._csv = None

@@ -65,17 +65,22 @@ def _simulate_to_folder(args: argparse.Namespace, cfg) -> int:
                          streamed=True)
     with atomic_folder(args.out, command="simulate", overwrite=args.overwrite) as stage:
         compile_time = _warm_up(cfg)
-        # the files are streamed as the run goes; in memory only the rows the figures draw
-        result = simulate_to_folder(cfg, stage.tmp, record_every=args.every,
-                                    csv_every=csv_every, keep_every=thinning(needs.rows))
+        figures = None
         if not args.no_plots:
-            import matplotlib
+            def figures(result) -> None:
+                import matplotlib
 
-            matplotlib.use("Agg")  # files only, no window: this process is the CLI's
-            from twinrotor.plotting import save_paper_figures
+                matplotlib.use("Agg")  # files only, no window: this process is the CLI's
+                from twinrotor.plotting import save_paper_figures
 
-            save_paper_figures(result, stage.tmp,
-                               formats=("png", "pdf") if args.pdf else ("png",))
+                save_paper_figures(result, stage.tmp,
+                                   formats=("png", "pdf") if args.pdf else ("png",))
+
+        # the files are streamed as the run goes, and the figures drawn while the last of
+        # them are written; in memory only the rows the figures draw
+        result = simulate_to_folder(cfg, stage.tmp, record_every=args.every,
+                                    csv_every=csv_every, keep_every=thinning(needs.rows),
+                                    while_writing=figures)
     result.jit_time = max(result.jit_time, compile_time)
     print(_summary(result))
     print(f"files written to {stage.out}/")

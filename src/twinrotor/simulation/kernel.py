@@ -57,7 +57,7 @@ def start_run(opts):
     return scratch, new_accumulators()
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)  # trajectory files are written meanwhile
 def run_span(k0, k1, x, p, controller, reference, timing, opts, record_every, record, carry):
     """Samples k0 <= k < k1 (at most n_steps + 1) of a run, in place on ``x``, the
     controller's internal state and ``carry`` (from ``start_run``).

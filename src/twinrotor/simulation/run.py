@@ -350,7 +350,7 @@ def simulate_long(cfg: SimulationConfig, record_every: int, record_file: str | P
     os.close(fd)
     tmp = Path(name)
     try:
-        with TrajectoryWriter(cfg, parquet=tmp) as writer:
+        with TrajectoryWriter(cfg, parquet=tmp, background=True) as writer:
             result = simulate_streamed(cfg, record_every=record_every, keep_every=keep_every,
                                        sinks=(writer.write,))
         os.replace(tmp, path)
