@@ -114,9 +114,18 @@ class TrajectoryWriter:
 
 
 def _table(block, names: tuple[str, ...]):
+    """The columns of ``block`` as a pyarrow Table of float64, each a contiguous copy
+    wrapped as it is (``pa.array`` would import pandas, 0.2-0.4 s of a CLI run, to
+    check for pandas objects)."""
+    import numpy as np
     import pyarrow as pa
 
-    return pa.table({name: block[:, SIGNALS.index(name)] for name in names})
+    columns = []
+    for name in names:
+        column = np.ascontiguousarray(block[:, SIGNALS.index(name)], dtype=np.float64)
+        columns.append(pa.Array.from_buffers(pa.float64(), column.size,
+                                             [None, pa.py_buffer(column)]))
+    return pa.Table.from_arrays(columns, names=list(names))
 
 
 def _write_csv_block(block, names: tuple[str, ...], fh) -> None:
