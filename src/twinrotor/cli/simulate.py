@@ -56,15 +56,17 @@ def _simulate_to_folder(args: argparse.Namespace, cfg) -> int:
     from twinrotor.output import atomic_folder, simulate_to_folder
     from twinrotor.plotting import thinning
 
-    warning = limits.reference_beyond_stops(cfg)
-    if warning:
-        print(f"twinrotor: warning: {warning}", file=sys.stderr)
     csv_every = args.csv_every or limits.csv_every_default(cfg.dt, args.every)
     needs = limits.check(cfg.n_steps, cfg.dt, args.every, csv_every,
                          args.out or Path("twinrotor-out"), plots=not args.no_plots,
                          streamed=True)
     with atomic_folder(args.out, command="simulate", overwrite=args.overwrite) as stage:
         compile_time = _warm_up(cfg)
+        # after the kernels: the reference's own kernel is then one of them (on an empty
+        # cache, compiling it first cost 0.7-1.4 s more)
+        warning = limits.reference_beyond_stops(cfg)
+        if warning:
+            print(f"twinrotor: warning: {warning}", file=sys.stderr)
         figures = None
         if not args.no_plots:
             def figures(result) -> None:
