@@ -75,7 +75,7 @@ def _simulate_to_folder(args: argparse.Namespace, cfg) -> int:
                 matplotlib.use("Agg")  # files only, no window: this process is the CLI's
                 from twinrotor.plotting import save_paper_figures
 
-                save_paper_figures(result, stage.tmp,
+                save_paper_figures(result, stage.tmp, workers=2,
                                    formats=("png", "pdf") if args.pdf else ("png",))
 
         # the files are streamed as the run goes, and the figures drawn while the last of
