@@ -55,6 +55,18 @@ def test_no_helper_on_a_warm_cache():
     assert precompile.start_helper(SimulationConfig(duration=0.01)) is None
 
 
+def test_another_installs_kernels_do_not_make_this_one_warm(tmp_path):
+    """A checkout and a pip install of the same sources share the cache folder, each
+    with a subfolder of its own: the other's compiled loop must not stop the helper."""
+    code = ("import pathlib, numba; from twinrotor.simulation import precompile; "
+            "other = pathlib.Path(numba.config.CACHE_DIR) / 'simulation_0123abcd'; "
+            "other.mkdir(); (other / 'kernel.span_loop-77.py311.nbi').write_bytes(b''); "
+            "print(precompile.cache_is_cold())")
+    out = subprocess.run([sys.executable, "-c", code], text=True, check=True,
+                         capture_output=True, env=_env(tmp_path)).stdout
+    assert out.strip() == "True"
+
+
 def test_the_helper_has_the_law_of_every_design():
     from twinrotor.control.designs import LqrController, PidController
 

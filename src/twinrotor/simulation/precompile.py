@@ -39,9 +39,20 @@ _KINDS = (CASCADE, PID, LQR, CASCADE_PLUS, CASCADE_ROBUST)
 
 
 def cache_is_cold() -> bool:
-    """True when the run loop has never been compiled into this source's kernel cache."""
-    folder = numba.config.CACHE_DIR
-    return bool(folder) and not any(Path(folder).rglob("kernel.span_loop-*.nbi"))
+    """True when the run loop of *these* source files has never been compiled into the
+    kernel cache.
+
+    numba keeps each source folder's kernels in a subfolder of their own, named after
+    the folder's path, so a checkout and a pip install of the same sources share the
+    cache folder (``_jit``) but not the kernels: only the run loop's own subfolder says
+    whether this install is cold.
+    """
+    if not numba.config.CACHE_DIR:
+        return False
+    from twinrotor.simulation.kernel import span_loop
+
+    folder = Path(span_loop._cache._cache_path)  # where numba looks for this loop
+    return not any(folder.glob("kernel.span_loop-*.nbi"))
 
 
 def helper_spec(cfg: Any, controllers: Sequence[Any] = ()) -> dict[str, Any] | None:
