@@ -5,6 +5,10 @@
 Run: ``python benchmarks/cascade_robust_variants.py --runs 200 base "ki_m=[2,1]"
 "observer_time=[0.5,0.2] kp_e=[10.5,3]"`` (a variant is space-separated key=JSON pairs;
 ``base`` the config as shipped; ``--uncertainty 0.2`` for the ±20 % level).
+
+``--plants 46,93,109`` runs only those plants of the 1000-run study (same draws, by index)
+and prints each one's max error after 20 s (mrad): the screening of docs/controllers.md's
+"The 26, sorted", with ``--plants misses`` for the 26 plants the shipped config misses.
 """
 
 from __future__ import annotations
@@ -18,6 +22,9 @@ from pathlib import Path
 from twinrotor.montecarlo import run_montecarlo
 
 STUDY = Path(__file__).resolve().parents[1] / "configs" / "montecarlo-cascade-robust.toml"
+# the plants of the 1000-run ±10 % study that the shipped config misses (exact_model_limit.py)
+MISSES = (46, 93, 109, 122, 131, 225, 236, 293, 336, 351, 371, 406, 439, 443, 591, 603, 610,
+          651, 685, 721, 761, 771, 779, 901, 946, 959)
 
 
 def variant(spec: str) -> dict[str, object]:
@@ -36,11 +43,18 @@ def main() -> None:
     ap.add_argument("variants", nargs="+")
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--uncertainty", type=float, default=None)
+    ap.add_argument("--plants", help="comma-separated plant indices of the 1000-run study, "
+                    "or 'misses'")
     args = ap.parse_args()
     with STUDY.open("rb") as fh:
         study = tomllib.load(fh)
     for spec in args.variants:
         data = dict(study, controller={**study["controller"], **variant(spec)})
+        if args.plants:
+            plants = MISSES if args.plants == "misses" else [int(i) for i in
+                                                             args.plants.split(",")]
+            screen(spec, data, plants, args.uncertainty)
+            continue
         start = time.perf_counter()
         res = run_montecarlo(data, runs=args.runs, uncertainty=args.uncertainty,
                              progress=False, plots=False)  # fmt: skip
@@ -49,6 +63,35 @@ def main() -> None:
               f"lost {100 * (e > 0.3).mean():4.1f} %  median {1e3 * e.median():.2f} mrad  "
               f"p95 {1e3 * e.quantile(0.95):.1f} mrad  ({time.perf_counter() - start:.0f} s)",
               flush=True)  # fmt: skip
+
+
+def screen(spec: str, data: dict, plants, uncertainty: float | None) -> None:
+    """One line: how many of ``plants`` (indices of the 1000-run draws) end in the band,
+    and each one's max error after the settle time (mrad)."""
+    import numpy as np
+
+    from twinrotor.config import from_dict
+    from twinrotor.montecarlo.engine import draw
+    from twinrotor.montecarlo.settings import resolve_settings
+    from twinrotor.simulation import layout as L
+    from twinrotor.simulation.batch import simulate_batch
+
+    data = dict(data)
+    table = data.pop("montecarlo")
+    cfg = from_dict(data)
+    settings = resolve_settings(table, runs=1000, uncertainty=uncertainty)
+    draws = draw(cfg, settings)
+    idx = np.asarray(plants)
+    start = time.perf_counter()
+    res = simulate_batch(cfg, params=draws.params[idx], initial_states=draws.initial_states[idx],
+                         options=draws.options[idx])
+    m = res.metrics
+    e = np.fmax(m[:, L.METRICS.index("e_psi_max_settled")],
+                m[:, L.METRICS.index("e_phi_max_settled")])
+    ok = res.ok & (e <= settings.band)
+    print(f"{spec:45s} in band {ok.sum()} / {len(idx)}  mrad: "
+          + " ".join(f"{1e3 * v:.0f}" for v in e)
+          + f"  ({time.perf_counter() - start:.0f} s)", flush=True)
 
 
 if __name__ == "__main__":

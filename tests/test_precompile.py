@@ -9,7 +9,6 @@ import re
 import subprocess
 import sys
 
-import numba
 import pytest
 
 import twinrotor
@@ -78,8 +77,8 @@ def test_the_helper_has_the_law_of_every_design():
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="the helper needs a second core")
-def test_the_helper_is_stopped_when_the_command_ends(tmp_path, monkeypatch):
-    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))  # looks cold
+def test_the_helper_is_stopped_when_the_command_ends(monkeypatch):
+    monkeypatch.setattr(precompile, "cache_is_cold", lambda: True)  # as on an empty cache
     started = []
     real = precompile.start_helper
 

@@ -51,7 +51,10 @@ def cache_is_cold() -> bool:
         return False
     from twinrotor.simulation.kernel import span_loop
 
-    folder = Path(span_loop._cache._cache_path)  # where numba looks for this loop
+    try:
+        folder = Path(span_loop._cache._cache_path)  # where numba looks for this loop
+    except AttributeError:  # another numba: any install's loop counts, as before
+        return not any(Path(numba.config.CACHE_DIR).rglob("kernel.span_loop-*.nbi"))
     return not any(folder.glob("kernel.span_loop-*.nbi"))
 
 
