@@ -14,6 +14,9 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
+import shutil
+import time
 from pathlib import Path
 
 import numba
@@ -35,9 +38,41 @@ def _configure_cache() -> None:
     folder = Path(parent) / f"kernels-{_source_hash()}"
     try:
         folder.mkdir(parents=True, exist_ok=True)
+        os.utime(folder)  # in use: see prune_unused
     except OSError:
         return  # unwritable: numba falls back to __pycache__ next to the sources
     numba.config.CACHE_DIR = str(folder)
+    prune_unused(Path(parent), keep=folder)
+
+
+UNUSED_DAYS = 30  # a kernels folder no process has used for this long is removed
+_KERNELS = re.compile(r"kernels-[0-9a-f]{16}")
+
+
+def prune_unused(parent: Path, keep: Path, days: float = UNUSED_DAYS) -> list[Path]:
+    """Remove the kernel folders of other source versions (``kernels-<hash>`` in
+    ``parent``) that no process has used for ``days`` days: each version of twinrotor, and
+    each edit of a checkout, starts a folder of its own (about 5 MB), and nothing else
+    would remove the old ones. Every import marks its own folder as used, so a version
+    still installed somewhere loses its folder only after a month unused, and then
+    compiles once more. Returns the folders removed; errors leave a folder in place."""
+    cutoff = time.time() - days * 86400.0
+    removed = []
+    try:
+        entries = list(os.scandir(parent))
+    except OSError:
+        return removed
+    for entry in entries:
+        if not _KERNELS.fullmatch(entry.name) or entry.path == str(keep):
+            continue
+        try:
+            unused = entry.is_dir(follow_symlinks=False) and entry.stat().st_mtime < cutoff
+        except OSError:
+            continue
+        if unused:
+            shutil.rmtree(entry.path, ignore_errors=True)
+            removed.append(Path(entry.path))
+    return removed
 
 
 _configure_cache()
