@@ -34,7 +34,7 @@ def test_importing_twinrotor_marks_its_folder_as_used():
     stamp = time.time() - 400 * 86400.0
     os.utime(folder, (stamp, stamp))
     _jit._configure_cache()  # what every import of twinrotor does
-    assert _jit.numba.config.CACHE_DIR == folder
+    assert folder == _jit.numba.config.CACHE_DIR
     assert time.time() - os.stat(folder).st_mtime < 3600.0
 
 
