@@ -6,9 +6,12 @@ and returns the Axes it drew on. Units are SI, symbols as in the paper.
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -16,6 +19,7 @@ from twinrotor.simulation.run import Result
 
 __all__ = [
     "PAPER_FIGURES",
+    "in_two_processes",
     "plot_gamma",
     "plot_rotor_speeds",
     "plot_speed_error",
@@ -125,30 +129,55 @@ def save_paper_figures(result: Result, folder: Path, *, formats: tuple[str, ...]
 
     Drawn through pyplot with the current backend, each figure closed once saved; the
     backend is the caller's choice (``twinrotor simulate`` selects Agg). ``workers=2``
-    draws every other figure in a forked process (Linux, two cores or more; elsewhere
-    one process draws all six): the same files in about half the time (1.6 -> 0.8 s for
-    the paper run), since each figure is pure Python drawing under one GIL.
+    draws every other figure in a forked process (:func:`in_two_processes`): the same
+    files in about half the time (1.6 -> 0.8 s for the paper run).
     """
     stride = thinning(result.record.shape[0], max_points)
     thin = Result(result.config, result.record[::stride], result.metrics,
                   result.final_state, result.wall_time)
-    names = list(PAPER_FIGURES)
-    if workers < 2 or not sys.platform.startswith("linux") or (os.cpu_count() or 1) < 2:
-        return _draw(thin, names, Path(folder), formats)
+    jobs = [functools.partial(_draw, thin, [name], Path(folder), formats)
+            for name in PAPER_FIGURES]
+    return [path for paths in in_two_processes(jobs, workers) for path in paths]
+
+
+_FORKED_JOBS: list[Callable[[], Any]] = []  # what a forked process of in_two_processes runs
+
+
+def _run_forked(indices: list[int]) -> list[Any]:
+    return [_FORKED_JOBS[i]() for i in indices]
+
+
+def in_two_processes(jobs: Sequence[Callable[[], Any]], workers: int = 2) -> list[Any]:
+    """Call each of ``jobs`` (functions of no argument that draw and save figures) and
+    return their results in order, every other one in a forked process when ``workers``
+    is 2 or more, on Linux with two cores or more (elsewhere all in this one).
+
+    Drawing a figure is pure Python under one GIL, so two processes take about half the
+    time. The forked process inherits the jobs and their data (nothing is pickled but
+    the results) and matplotlib, imported here before the fork; an error in it is raised
+    here.
+    """
+    global _FORKED_JOBS
+    jobs = list(jobs)
+    if (workers < 2 or len(jobs) < 2 or not sys.platform.startswith("linux")
+            or (os.cpu_count() or 1) < 2):
+        return [job() for job in jobs]
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     import matplotlib.pyplot  # noqa: F401  (imported once, before the fork)
 
-    # the child gets its share of the figures by pickle (the thinned record: ~3 MB)
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
-        theirs = pool.submit(_draw, thin, names[1::2], Path(folder), formats)
-        ours = _draw(thin, names[0::2], Path(folder), formats)
-        theirs = theirs.result()  # raises what the child raised
-    by_name = {path.stem: [] for path in ours + theirs}
-    for path in ours + theirs:
-        by_name[path.stem].append(path)
-    return [path for name in names for path in by_name[name]]
+    _FORKED_JOBS = jobs
+    try:
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+            theirs = pool.submit(_run_forked, list(range(1, len(jobs), 2)))
+            ours = [job() for job in jobs[0::2]]
+            theirs = theirs.result()  # raises what the forked process raised
+    finally:
+        _FORKED_JOBS = []
+    results: list[Any] = [None] * len(jobs)
+    results[0::2], results[1::2] = ours, theirs
+    return results
 
 
 def _draw(result: Result, names: list[str], folder: Path, formats: tuple[str, ...]

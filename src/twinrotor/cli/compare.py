@@ -146,36 +146,45 @@ def _fmt(value: float) -> str:
 
 
 def _overlays(records, scenarios, labels, folder: Path) -> None:
+    import functools
+
     import matplotlib
 
     matplotlib.use("Agg")
+    from twinrotor.plotting import in_two_processes
+
+    # one figure a scenario, every other one drawn in a forked process
+    in_two_processes([functools.partial(_overlay, records, scen, labels, folder)
+                      for scen in scenarios])
+
+
+def _overlay(records, scen, labels, folder: Path) -> None:
     import matplotlib.pyplot as plt
 
     from twinrotor.simulation.layout import SIGNALS
 
     col = {name: i for i, name in enumerate(SIGNALS)}
-    for scen in scenarios:
-        fig, ax = plt.subplots(3, 2, sharex=True, figsize=(11, 7), constrained_layout=True)
-        fig.suptitle(f"{scen.name}: {scen.description}")
-        for label in labels:
-            rec = records[(label, scen.name)]
-            t = rec[:, 0]
-            for j, axis in enumerate(("psi", "phi")):
-                ax[0, j].plot(t, rec[:, col[axis]], lw=1.1, label=label)
-                ax[1, j].plot(t, rec[:, col[axis]] - rec[:, col[f"{axis}_ref"]], lw=1.1)
-            for j, u in enumerate(("u_m", "u_t")):
-                ax[2, j].plot(t, rec[:, col[u]], lw=0.9)
-        rec = records[(labels[0], scen.name)]
-        for j, (axis, sym) in enumerate((("psi", "ψ"), ("phi", "φ"))):
-            ax[0, j].plot(rec[:, 0], rec[:, col[f"{axis}_ref"]], "k--", lw=0.9, label="ref")
-            ax[0, j].set_ylabel(f"{sym} [rad]")
-            ax[1, j].set_ylabel(f"e_{sym} [rad]")
-        ax[2, 0].set_ylabel("u_m [V]")
-        ax[2, 1].set_ylabel("u_t [V]")
-        ax[0, 0].legend(fontsize=8)
-        for a in ax.flat:
-            a.grid(True, alpha=0.3)
-        ax[2, 0].set_xlabel("t [s]")
-        ax[2, 1].set_xlabel("t [s]")
-        fig.savefig(folder / f"compare_{scen.name}.png", dpi=100)
-        plt.close(fig)
+    fig, ax = plt.subplots(3, 2, sharex=True, figsize=(11, 7), constrained_layout=True)
+    fig.suptitle(f"{scen.name}: {scen.description}")
+    for label in labels:
+        rec = records[(label, scen.name)]
+        t = rec[:, 0]
+        for j, axis in enumerate(("psi", "phi")):
+            ax[0, j].plot(t, rec[:, col[axis]], lw=1.1, label=label)
+            ax[1, j].plot(t, rec[:, col[axis]] - rec[:, col[f"{axis}_ref"]], lw=1.1)
+        for j, u in enumerate(("u_m", "u_t")):
+            ax[2, j].plot(t, rec[:, col[u]], lw=0.9)
+    rec = records[(labels[0], scen.name)]
+    for j, (axis, sym) in enumerate((("psi", "ψ"), ("phi", "φ"))):
+        ax[0, j].plot(rec[:, 0], rec[:, col[f"{axis}_ref"]], "k--", lw=0.9, label="ref")
+        ax[0, j].set_ylabel(f"{sym} [rad]")
+        ax[1, j].set_ylabel(f"e_{sym} [rad]")
+    ax[2, 0].set_ylabel("u_m [V]")
+    ax[2, 1].set_ylabel("u_t [V]")
+    ax[0, 0].legend(fontsize=8)
+    for a in ax.flat:
+        a.grid(True, alpha=0.3)
+    ax[2, 0].set_xlabel("t [s]")
+    ax[2, 1].set_xlabel("t [s]")
+    fig.savefig(folder / f"compare_{scen.name}.png", dpi=100)
+    plt.close(fig)
