@@ -70,26 +70,18 @@ def screen(spec: str, data: dict, plants, uncertainty: float | None) -> None:
     and each one's max error after the settle time (mrad)."""
     import numpy as np
 
+    from exact_model_limit import settled_errors  # beside this file, in benchmarks/
     from twinrotor.config import from_dict
     from twinrotor.montecarlo.engine import draw
     from twinrotor.montecarlo.settings import resolve_settings
-    from twinrotor.simulation import layout as L
-    from twinrotor.simulation.batch import simulate_batch
 
     data = dict(data)
     table = data.pop("montecarlo")
     cfg = from_dict(data)
     settings = resolve_settings(table, runs=1000, uncertainty=uncertainty)
-    draws = draw(cfg, settings)
-    idx = np.asarray(plants)
     start = time.perf_counter()
-    res = simulate_batch(cfg, params=draws.params[idx], initial_states=draws.initial_states[idx],
-                         options=draws.options[idx])
-    m = res.metrics
-    e = np.fmax(m[:, L.METRICS.index("e_psi_max_settled")],
-                m[:, L.METRICS.index("e_phi_max_settled")])
-    ok = res.ok & (e <= settings.band)
-    print(f"{spec:45s} in band {ok.sum()} / {len(idx)}  mrad: "
+    e = settled_errors(cfg, draw(cfg, settings), runs=np.asarray(plants))
+    print(f"{spec:45s} in band {(e < settings.band).sum()} / {len(e)}  mrad: "
           + " ".join(f"{1e3 * v:.0f}" for v in e)
           + f"  ({time.perf_counter() - start:.0f} s)", flush=True)
 

@@ -29,15 +29,24 @@ from twinrotor.simulation.batch import simulate_batch
 STUDY = Path(__file__).resolve().parents[1] / "configs" / "montecarlo-cascade-robust.toml"
 
 
-def in_band(cfg, draws, band: float, exact: bool) -> np.ndarray:
-    """Boolean per run: finished and max |e| after the settle time within the band."""
-    res = simulate_batch(cfg, params=draws.params, initial_states=draws.initial_states,
-                         options=draws.options,
-                         controller_params=draws.params if exact else None)
+def settled_errors(cfg, draws, exact: bool = False, runs=slice(None)) -> np.ndarray:
+    """Per run of ``draws[runs]``: the larger axis' max |e| after the settle time (rad),
+    inf for a run that did not finish, NaN where an axis has none. ``exact``: the
+    controller is given the plant's own parameters."""
+    params = draws.params[runs]
+    res = simulate_batch(cfg, params=params, initial_states=draws.initial_states[runs],
+                         options=draws.options[runs],
+                         controller_params=params if exact else None)
     m = res.metrics
-    e = np.fmax(m[:, L.METRICS.index("e_psi_max_settled")],
-                m[:, L.METRICS.index("e_phi_max_settled")])
-    return res.ok & (e <= band)
+    e = np.maximum(m[:, L.METRICS.index("e_psi_max_settled")],
+                   m[:, L.METRICS.index("e_phi_max_settled")])
+    return np.where(res.ok, e, np.inf)
+
+
+def in_band(cfg, draws, band: float, exact: bool) -> np.ndarray:
+    """Boolean per run: the study's ``in_band`` (montecarlo.report.chunk_table: finished,
+    both errors < band after the settle time)."""
+    return settled_errors(cfg, draws, exact) < band
 
 
 def main() -> None:
