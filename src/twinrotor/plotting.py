@@ -135,7 +135,7 @@ def save_paper_figures(result: Result, folder: Path, *, formats: tuple[str, ...]
     stride = thinning(result.record.shape[0], max_points)
     thin = Result(result.config, result.record[::stride], result.metrics,
                   result.final_state, result.wall_time)
-    jobs = [functools.partial(_draw, thin, [name], Path(folder), formats)
+    jobs = [functools.partial(_draw, thin, name, Path(folder), formats)
             for name in PAPER_FIGURES]
     return [path for paths in in_two_processes(jobs, workers) for path in paths]
 
@@ -180,17 +180,15 @@ def in_two_processes(jobs: Sequence[Callable[[], Any]], workers: int = 2) -> lis
     return results
 
 
-def _draw(result: Result, names: list[str], folder: Path, formats: tuple[str, ...]
-          ) -> list[Path]:
-    """The figures ``names`` of ``PAPER_FIGURES`` for ``result`` (as drawn) into ``folder``."""
+def _draw(result: Result, name: str, folder: Path, formats: tuple[str, ...]) -> list[Path]:
+    """Figure ``name`` of ``PAPER_FIGURES`` for ``result`` (as drawn) into ``folder``, one
+    file a format."""
     import matplotlib.pyplot as plt
 
-    written = []
-    for name in names:
-        ax = PAPER_FIGURES[name](result)
-        fig = ax[0].figure
-        for fmt in formats:
-            written.append(folder / f"{name}.{fmt}")
-            fig.savefig(written[-1], dpi=110)
-        plt.close(fig)
+    ax = PAPER_FIGURES[name](result)
+    fig = ax[0].figure
+    written = [folder / f"{name}.{fmt}" for fmt in formats]
+    for path in written:
+        fig.savefig(path, dpi=110)
+    plt.close(fig)
     return written
