@@ -17,8 +17,6 @@ Eq. 61 is solved for Omega by the model's direction-consistent inverse of E
 
 from __future__ import annotations
 
-import math
-
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import gamma_terms
 from twinrotor.model.inverse import (  # noqa: F401 (STATUS_*: the law's status codes)
@@ -27,7 +25,7 @@ from twinrotor.model.inverse import (  # noqa: F401 (STATUS_*: the law's status 
     signed_sqrt,
     solve_rotor_thrusts,
 )
-from twinrotor.model.jit import leaf_kernel
+from twinrotor.model.jit import inline_kernel
 from twinrotor.model.mechanical import (
     cable_and_reaction_torque,
     coriolis_matrix,
@@ -35,12 +33,13 @@ from twinrotor.model.mechanical import (
     gravity_torque,
     mass_matrix,
 )
+from twinrotor.model.trig import sin_cos
 
 # gains vector layout shared by the cascade variants
 KP_E_M, KP_E_T, KD_M_PSI, KD_M_PHI, KP_M_PSI, KP_M_PHI = range(6)
 
 
-@leaf_kernel
+@inline_kernel
 def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra: float):
     """M(q) gamma_m + D(q, q_dot) (right side of Eq. 61) and gamma_m (Eq. 62).
 
@@ -56,7 +55,7 @@ def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra:
         ref[5] - gains[KD_M_PHI] * (dphi - ref[3]) - gains[KP_M_PHI] * (phi - ref[1])
         + gamma_phi_extra
     )
-    s, c = math.sin(psi), math.cos(psi)
+    s, c = sin_cos(psi)
     m11, m12, m22 = mass_matrix(s, c, p)
     c11, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
     f_psi, f_phi = friction_torque(dpsi, dphi, p)
@@ -66,7 +65,7 @@ def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra:
     return m11 * g_psi + m12 * g_phi + d_psi, m12 * g_psi + m22 * g_phi + d_phi, g_psi, g_phi
 
 
-@leaf_kernel
+@inline_kernel
 def inner_loop(w_m: float, w_t: float, w_m_ref: float, w_t_ref: float, gains, p,
                ff_m: float, ff_t: float):
     """u = N^-1 [gamma_e - Gamma(omega)], gamma_e = -K_P^e (omega - omega*) + ff (Eqs. 55-56).
@@ -79,7 +78,7 @@ def inner_loop(w_m: float, w_t: float, w_m_ref: float, w_t_ref: float, gains, p,
     return (ge_m - g_m) / p[P.n_m], (ge_t - g_t) / p[P.n_t]
 
 
-@leaf_kernel
+@inline_kernel
 def cascade_law(x, ref, gains, p, diag):
     """The paper's controller, Eqs. 55-64: voltages (u_m, u_t, status) before saturation.
 

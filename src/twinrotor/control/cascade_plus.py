@@ -40,8 +40,6 @@ reference rotor speeds omega*_ref,m and omega*_ref,t, and a started flag.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
@@ -49,6 +47,7 @@ from twinrotor.control.cascade import KP_E_M, KP_E_T, inner_loop, mechanical_dem
 from twinrotor.model import layout as P
 from twinrotor.model.inverse import signed_sqrt, solve_rotor_thrusts
 from twinrotor.model.mechanical import _sign
+from twinrotor.model.trig import sin_cos
 
 KI_M_PSI, KI_M_PHI, FEEDFORWARD, REACTION_PSI, REACTION_PHI, BAND_PSI, BAND_PHI = range(6, 13)
 GAINS_SIZE = 13
@@ -98,7 +97,7 @@ def cascade_plus_law(x, ref, gains, p, cstate, dt: float, diag):
         if gains[REACTION_PSI] != 0.0:
             t_psi = -p[P.k_gt] * (ff_t - gains[KP_E_T] * (x[5] - w_t_ref))
         if gains[REACTION_PHI] != 0.0:
-            t_phi = -p[P.k_gm] * math.cos(psi) * (ff_m - gains[KP_E_M] * (x[4] - w_m_ref))
+            t_phi = -p[P.k_gm] * sin_cos(psi)[1] * (ff_m - gains[KP_E_M] * (x[4] - w_m_ref))
     u_m, u_t = inner_loop(x[4], x[5], w_m_ref, w_t_ref, gains, p, ff_m, ff_t)
     u_max = p[P.u_max]
     if abs(u_m) < u_max and abs(u_t) < u_max:

@@ -108,6 +108,7 @@ from twinrotor.model.mechanical import (
     input_matrix,
     mass_matrix,
 )
+from twinrotor.model.trig import sin_cos
 
 # gains vector (after the cascade's six entries, see cascade.KP_E_M ...)
 T_OBS_PSI, T_OBS_PHI, T_ROT_M, T_ROT_T, KI_PSI, KI_PHI, AW_PSI, AW_PHI = range(6, 14)
@@ -162,7 +163,7 @@ def lumped_torque(q_prev, dq_now, dt: float, om_m: float, om_t: float, dom_m: fl
     (Eqs. 45-60).
     """
     psi, phi, dpsi, dphi = q_prev[0], q_prev[1], q_prev[2], q_prev[3]
-    s, c = math.sin(psi), math.cos(psi)
+    s, c = sin_cos(psi)
     m11, m12, m22 = mass_matrix(s, c, p)
     _, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
     f_psi, f_phi = smooth_friction(dpsi, dphi, p, band)
@@ -224,7 +225,7 @@ def reaction_zero(psi: float, om_m: float, om_t: float, p) -> float:
     s^2 with b = B0_12 k_gm cos psi + B0_21 k_gt, whose positive root is returned (inf when
     k_gt k_gm cos psi <= 0: no such zero). It falls as sqrt(|omega_m| |omega_t|).
     """
-    c = math.cos(psi)
+    c = sin_cos(psi)[1]
     e11, e12, e21, e22 = input_matrix(c, om_m >= 0.0, om_t >= 0.0, p)
     b11, b21 = 2.0 * abs(om_m) * e11, 2.0 * abs(om_m) * e21
     b12, b22 = 2.0 * abs(om_t) * e12, 2.0 * abs(om_t) * e22
@@ -278,7 +279,7 @@ def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
         ff_m, ff_t = _feedforward(x, ref, gains, p, cstate, dt)
         if gains[REACTION_FF] != 0.0:  # item 7: T(q, omega_dot*) of Eq. 53 along the reference
             w_psi -= _clamp(p[P.k_gt] * ff_t, gains[REACTION_LIMIT])
-            w_phi -= _clamp(p[P.k_gm] * math.cos(x[0]) * ff_m, gains[REACTION_LIMIT])
+            w_phi -= _clamp(p[P.k_gm] * sin_cos(x[0])[1] * ff_m, gains[REACTION_LIMIT])
     om_m, om_t, status = solve_rotor_thrusts(
         x[0], w_psi - cstate[D_PSI], w_phi - cstate[D_PHI], x[4], x[5], p
     )

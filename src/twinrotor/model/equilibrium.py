@@ -14,14 +14,13 @@ scheduled on the reference) call.
 
 from __future__ import annotations
 
-import math
-
 from numba import njit
 
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import gamma_terms
 from twinrotor.model.inverse import signed_sqrt, solve_rotor_thrusts
 from twinrotor.model.mechanical import cable_and_reaction_torque, gravity_torque
+from twinrotor.model.trig import sin_cos
 
 
 @njit(cache=True, error_model="numpy")
@@ -30,7 +29,7 @@ def rest_voltage(psi: float, phi: float, p, out) -> int:
 
     Returns the status of ``solve_rotor_thrusts`` (nonzero: E(q) singular).
     """
-    s, c = math.sin(psi), math.cos(psi)
+    s, c = sin_cos(psi)
     _, cable = cable_and_reaction_torque(c, phi, 0.0, 0.0, p)
     om_m, om_t, status = solve_rotor_thrusts(psi, gravity_torque(s, c, p), cable, 1.0, 1.0, p)
     w_m = signed_sqrt(om_m)

@@ -27,8 +27,6 @@ own row of Eq. 45. ``rk4_step`` takes the lock; with ``LOCK_NONE`` it evaluates
 
 from __future__ import annotations
 
-import math
-
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import rotor_acceleration
 from twinrotor.model.jit import inline_kernel, leaf_kernel
@@ -40,6 +38,7 @@ from twinrotor.model.mechanical import (
     input_matrix,
     mass_matrix,
 )
+from twinrotor.model.trig import sin_cos
 
 # axis locks (``[model] lock``): which axes are pinned
 LOCK_NONE, LOCK_PSI, LOCK_PHI, LOCK_BOTH = 0, 1, 2, 3
@@ -68,7 +67,7 @@ def _eq45_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_
     u_max = p[P.u_max]
     dw_m, dw_t = rotor_acceleration(w_m, w_t, saturate(u_m, u_max), saturate(u_t, u_max), p)
 
-    s, c = math.sin(psi), math.cos(psi)
+    s, c = sin_cos(psi)
     e11, e12, e21, e22 = input_matrix(c, w_m >= 0.0, w_t >= 0.0, p)
     om_m = w_m * abs(w_m)
     om_t = w_t * abs(w_t)
@@ -226,41 +225,59 @@ def apply_stops(x, p) -> None:
         x[3] = max(x[3], 0.0)
 
 
+@inline_kernel
+def rk4_stage(stage: int, h: float, x0: float, x1: float, x2: float, x3: float, x4: float,
+              x5: float, d, acc, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float,
+              lock: int):
+    """Stage ``stage`` (0-3) of a classic RK4 step of length h from (x0..x5): the stage's
+    derivative and the running sum k1 + 2 k2 + 2 k3 + k4, each a 6-tuple, from ``d`` (the
+    previous stage's derivative) and ``acc`` (the sum so far); both are ignored at stage 0.
+
+    The stage's state is x + (h/2) d, x + (h/2) d, x + h d, selected as x itself at the
+    first stage (not x + 0 * d, which would turn -0.0 into 0.0); the sum is taken left to
+    right, as the written-out form did."""
+    f = h if stage == 3 else 0.5 * h
+    first = stage == 0
+    d0, d1, d2, d3, d4, d5 = d
+    k = _rhs(
+        x0 if first else x0 + f * d0, x1 if first else x1 + f * d1,
+        x2 if first else x2 + f * d2, x3 if first else x3 + f * d3,
+        x4 if first else x4 + f * d4, x5 if first else x5 + f * d5,
+        u_m, u_t, p, tau_psi, tau_phi, lock)
+    if first:
+        return k, k
+    s0, s1, s2, s3, s4, s5 = acc
+    if stage == 3:
+        return k, (s0 + k[0], s1 + k[1], s2 + k[2], s3 + k[3], s4 + k[4], s5 + k[5])
+    return k, (s0 + 2.0 * k[0], s1 + 2.0 * k[1], s2 + 2.0 * k[2], s3 + 2.0 * k[3],
+               s4 + 2.0 * k[4], s5 + 2.0 * k[5])
+
+
 @leaf_kernel
 def rk4_step(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float, work,
              lock: int = 0) -> None:
     """One classic RK4 step of length h (s) in place on x, then the stop impacts.
 
     ``lock`` pins axes (``LOCK_*``, see ``plant_rhs_locked``). The stages live in scalars
-    (``_rhs``, inlined: one copy in a loop over the stages, for compile time); ``work`` is
-    no longer used and stays in the signature for the callers. Same operations, same
+    (``rk4_stage``, inlined: one copy in a loop over the stages, for compile time); ``work``
+    is no longer used and stays in the signature for the callers. Same operations, same
     order as the array form: x + (h/2) k1, x + (h/2) k2, x + h k3,
     x + h/6 (k1 + 2 k2 + 2 k3 + k4).
     """
     x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
-    hh = 0.5 * h
-    # the four stages in a loop, so that the inlined right-hand side is compiled once;
-    # s0..s5 sum k1 + 2 k2 + 2 k3 + k4 left to right, as the written-out form did
-    d0, d1, d2, d3, d4, d5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    s0, s1, s2, s3, s4, s5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    d = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    acc = d
     for stage in range(4):
-        # one call site of the inlined right-hand side: the stage's state is selected,
-        # x itself at the first stage (not x + 0 * d, which would turn -0.0 into 0.0)
-        f = h if stage == 3 else hh
-        first = stage == 0
-        d0, d1, d2, d3, d4, d5 = _rhs(
-            x0 if first else x0 + f * d0, x1 if first else x1 + f * d1,
-            x2 if first else x2 + f * d2, x3 if first else x3 + f * d3,
-            x4 if first else x4 + f * d4, x5 if first else x5 + f * d5,
-            u_m, u_t, p, tau_psi, tau_phi, lock)
-        if first:
-            s0, s1, s2, s3, s4, s5 = d0, d1, d2, d3, d4, d5
-        elif stage == 3:
-            s0, s1, s2, s3, s4, s5 = s0 + d0, s1 + d1, s2 + d2, s3 + d3, s4 + d4, s5 + d5
-        else:
-            s0, s1, s2 = s0 + 2.0 * d0, s1 + 2.0 * d1, s2 + 2.0 * d2
-            s3, s4, s5 = s3 + 2.0 * d3, s4 + 2.0 * d4, s5 + 2.0 * d5
+        d, acc = rk4_stage(stage, h, x0, x1, x2, x3, x4, x5, d, acc, u_m, u_t, p, tau_psi,
+                           tau_phi, lock)
+    rk4_finish(x, h, acc, p)
+
+
+@inline_kernel
+def rk4_finish(x, h: float, acc, p) -> None:
+    """x <- x + h/6 (k1 + 2 k2 + 2 k3 + k4), then the stop impacts (``apply_stops``)."""
     h6 = h / 6.0
+    s0, s1, s2, s3, s4, s5 = acc
     x[0] += h6 * s0
     x[1] += h6 * s1
     x[2] += h6 * s2

@@ -29,6 +29,7 @@ from twinrotor.references import VECTOR_SIZE as REF_SIZE
 from twinrotor.references import Reference
 from twinrotor.simulation import layout as L
 from twinrotor.simulation.kernel import run_batch_kernel
+from twinrotor.simulation.lanes import lanes_apply, run_lanes_kernel
 from twinrotor.simulation.run import resolve_config
 
 __all__ = ["BatchResult", "simulate_batch"]
@@ -101,6 +102,7 @@ def simulate_batch(
     threads: int | None = None,
     chunk_size: int | None = None,
     progress: Callable[[int], None] | None = None,
+    lanes: bool | None = None,
 ) -> BatchResult:
     """Run N closed loops of ``config`` with per-run overrides, in parallel.
 
@@ -110,6 +112,12 @@ def simulate_batch(
     ``record_every`` > 0 keeps every n-th sample of each run. ``threads`` caps numba's
     threads; runs are processed in chunks of ``chunk_size`` and ``progress(k)`` is
     called with the number of runs finished after each chunk.
+
+    ``lanes`` chooses the loop: ``simulation.lanes`` (several runs side by side in SIMD
+    lanes, 2-4x faster) or one run after the other (``kernel.run_batch_kernel``). Both
+    give bit for bit the same results. By default (None) the lanes are used where they
+    apply: runs without noise, delay or rate estimator (``lanes.lanes_apply``); True
+    raises a ValueError where they do not.
     """
     cfg = resolve_config(config, duration=duration)
     given = [a for a in (params, initial_states, gains, references, options, controller_params)
@@ -136,17 +144,23 @@ def simulate_batch(
         if kinds != {cfg.reference.kind}:
             raise ValueError("all references of a batch must be of the config's kind")
     refs = _rows(cfg.reference.to_vector() if references is None else references, n, REF_SIZE,
-                 "references", Reference.to_vector)
+                 "references", lambda ref: ref.to_vector())  # the subclass's method
     opts = _rows(cfg.options.to_vector() if options is None else options, n, L.N_OPTIONS,
                  "options", SimulationOptions.to_vector)
     cstate = np.array(np.broadcast_to(ctrl.initial_state(), (n, STATE_SIZE)), order="C")
 
     steps = cfg.n_steps
     n_rec = steps // record_every + 1 if record_every else 1
-    record = np.empty((n if record_every else 1, n_rec, L.N_SIGNALS))
+    # NaN rows where a run never got to (it failed before): not leftover memory
+    record = np.full((n if record_every else 1, n_rec, L.N_SIGNALS), np.nan)
     metrics = np.full((n, L.N_METRICS), np.nan)
     x_final = np.empty((n, 6))
     status = np.zeros((n, 2), dtype=np.int64)
+    use_lanes = lanes_apply(opts) if lanes is None else bool(lanes)
+    if use_lanes and not lanes_apply(opts):
+        raise ValueError("lanes=True needs runs without noise (seed < 0), without an input "
+                         "delay and with the exact rates ([estimator] kind = \"exact\")")
+    shared = bool(np.all(refs == refs[0]))
     chunk = chunk_size or n
     old_threads = numba.get_num_threads()
     if threads is not None:
@@ -156,11 +170,14 @@ def simulate_batch(
         for lo in range(0, n, chunk):
             hi = min(n, lo + chunk)
             sl = slice(lo, hi)
-            run_batch_kernel(
-                x0[sl], p[sl], Law(ctrl.kind), g[sl], p_ctrl[sl], cstate[sl], cfg.reference.kind,
-                refs[sl], (cfg.dt, steps, cfg.substeps), record_every, opts[sl],
-                record[sl] if record_every else record, metrics[sl], x_final[sl], status[sl],
-            )  # fmt: skip
+            common = (x0[sl], p[sl], Law(ctrl.kind), g[sl], p_ctrl[sl], cstate[sl],
+                      cfg.reference.kind, refs[sl])
+            rest = ((cfg.dt, steps, cfg.substeps), record_every, opts[sl],
+                    record[sl] if record_every else record, metrics[sl], x_final[sl], status[sl])
+            if use_lanes:
+                run_lanes_kernel(*common, shared, *rest)
+            else:
+                run_batch_kernel(*common, *rest)
             if progress is not None:
                 progress(hi)
     finally:

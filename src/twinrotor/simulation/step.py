@@ -113,7 +113,12 @@ def sense(k: int, x, reference, dt: float, opts, noisy: bool, scratch) -> None:
     """Step 1: the reference sample at t_k and the measured state, into ``scratch``."""
     ref_kind, ref_vec = reference
     reference_on_grid(ref_kind, k, dt, ref_vec, scratch[SCRATCH_PHASORS], scratch[SCRATCH_REF])
-    xm = scratch[SCRATCH_MEASURED]
+    measure(x, opts, noisy, scratch[SCRATCH_MEASURED])
+
+
+@inline_kernel
+def measure(x, opts, noisy: bool, xm) -> None:
+    """What the sensors report of the true state ``x``, into ``xm`` (step 1, no reference)."""
     for i in range(6):
         xm[i] = x[i]
     if noisy:
@@ -160,16 +165,26 @@ def hold(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float,
 @inline_kernel
 def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int, opts,
                        noisy: bool, scratch, row, advance: bool) -> int:
-    """The record row of sample k, then (if ``advance``) the plant from t_k to t_{k+1}
-    under the applied voltage (u_m, u_t). Returns STATUS_OK or STATUS_DIVERGED.
+    """The record row of sample k (``write_row``), then (if ``advance``) the plant from t_k
+    to t_{k+1} under the applied voltage (u_m, u_t). Returns STATUS_OK or STATUS_DIVERGED."""
+    write_row(k, u_m, u_t, x, dt, opts, scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF],
+              scratch[SCRATCH_DIAG], row)
+    if not advance:
+        return STATUS_OK
+    tau_psi, tau_phi = disturbance(opts, noisy)
+    hold(x, u_m, u_t, p, tau_psi, tau_phi, dt / substeps, substeps, scratch[SCRATCH_WORK],
+         int(opts[OPT_LOCK]))
+    return divergence_status(x)
 
-    With ``OPT_RECORD_MEASURED`` the state columns hold what ``sense`` reported (the rate
-    columns are NaN: a rig measures angles, not rates), as a rig's log would."""
-    ref = scratch[SCRATCH_REF]
-    diag = scratch[SCRATCH_DIAG]
+
+@inline_kernel
+def write_row(k: int, u_m: float, u_t: float, x, dt: float, opts, xm, ref, diag, row) -> None:
+    """The record row of sample k: t, state, reference, diagnostics, applied voltage.
+
+    With ``OPT_RECORD_MEASURED`` the state columns hold what ``sense`` reported (``xm``;
+    the rate columns are NaN: a rig measures angles, not rates), as a rig's log would."""
     row[COL_T] = k * dt
     if opts[OPT_RECORD_MEASURED] > 0.0:
-        xm = scratch[SCRATCH_MEASURED]
         for i in range(6):
             row[COL_STATE + i] = xm[i]
         row[COL_STATE + 2] = np.nan
@@ -185,15 +200,23 @@ def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps
     row[COL_U_T] = u_t
     row[COL_GAMMA_PSI] = diag[2]
     row[COL_GAMMA_PHI] = diag[3]
-    if not advance:
-        return STATUS_OK
+
+
+@inline_kernel
+def disturbance(opts, noisy: bool):
+    """The disturbance torque (tau_psi, tau_phi) over a period, N m: the constant one plus,
+    in a noisy run, a Gaussian draw of ``OPT_TAU_STD``."""
     tau_psi = opts[OPT_TAU_PSI]
     tau_phi = opts[OPT_TAU_PHI]
     if noisy and opts[OPT_TAU_STD] > 0.0:
         tau_psi += opts[OPT_TAU_STD] * np.random.standard_normal()
         tau_phi += opts[OPT_TAU_STD] * np.random.standard_normal()
-    hold(x, u_m, u_t, p, tau_psi, tau_phi, dt / substeps, substeps, scratch[SCRATCH_WORK],
-         int(opts[OPT_LOCK]))
+    return tau_psi, tau_phi
+
+
+@inline_kernel
+def divergence_status(x) -> int:
+    """STATUS_DIVERGED if an entry of the state is not finite or beyond DIVERGENCE_LIMIT."""
     for i in range(6):
         if not abs(x[i]) < DIVERGENCE_LIMIT:
             return STATUS_DIVERGED
