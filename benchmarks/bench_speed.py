@@ -236,11 +236,12 @@ import numpy as np
 from twinrotor.sampling import sample_parameter_vectors
 from twinrotor.simulation.batch import simulate_batch
 n, duration = int(sys.argv[1]), float(sys.argv[2])
-simulate_batch(n_runs=2, duration=0.01, threads=2)  # load the cached parallel kernel
+lanes = {"auto": None, "lanes": True, "scalar": False}[sys.argv[3] if len(sys.argv) > 3 else "auto"]
+simulate_batch(n_runs=2, duration=0.01, threads=2, lanes=lanes)  # load the cached kernel
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 params = sample_parameter_vectors(np.random.default_rng(1), n, spread=0.1)
 t0, c0 = time.perf_counter(), time.process_time()
-res = simulate_batch(params=params, duration=duration, threads=2)
+res = simulate_batch(params=params, duration=duration, threads=2, lanes=lanes)
 wall = time.perf_counter() - t0
 cpu = time.process_time() - c0
 rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -511,14 +512,17 @@ def run_goals(repeats: int) -> dict:
     _log("  " + cref.describe(r["c_reference"]))
     c60 = cref.compare(60.0, repeats, record_every=1000)
     r["c_reference_60s"] = c60
-    b = _child(_BATCH_CHILD, "1000", "60")
+    b = _child(_BATCH_CHILD, "1000", "60")  # the default: SIMD lanes (simulation.lanes)
+    scalar = _child(_BATCH_CHILD, "1000", "60", "scalar")  # one run after the other
     b["c_scalar_2_cores_estimate_s"] = 1000 * c60["c_best_s"] / 2
     b["c_scalar_cpu_s_estimate"] = 1000 * min(c60["c_cpu_times_s"])
+    b["scalar_loop"] = scalar
     r["batch_1000"] = b
     _log(f"  batch 1000 x 60 s, metrics only, 2 threads: {b['wall_s']:.2f} s, CPU "
          f"{b['cpu_s']:.1f} s of both threads (C scalar on 2 cores, from the best 60 s C run: "
          f"{b['c_scalar_2_cores_estimate_s']:.2f} s wall, {b['c_scalar_cpu_s_estimate']:.1f} s "
-         "CPU)")
+         f"CPU; twinrotor's scalar loop {scalar['wall_s']:.2f} s wall, {scalar['cpu_s']:.1f} s "
+         f"CPU: lanes {scalar['cpu_s'] / b['cpu_s']:.2f}x less CPU)")
     steps = 200
     rate = bench_gym.bench_vector(256, steps, repeats, parallel=True)
     r["vector_env_256"] = {"env_steps_per_s": rate, "steps": steps, "parallel": True}

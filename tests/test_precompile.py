@@ -18,34 +18,48 @@ from twinrotor.simulation.run import resolve_config
 
 # the kernels the helper compiles, as numba names their cache files
 CALLEES = ("estimate_rates", "rk4_step", "accumulate", "finish_metrics")
-LAW_OF = {"cascade": "cascade_law", "cascade-robust": "cascade_robust_law"}
+LANE_PHASES = ("_advance", "_control")
 
 
 def _env(cache) -> dict[str, str]:
     return {**os.environ, "NUMBA_CACHE_DIR": str(cache), "NUMBA_DEBUG_CACHE": "1"}
 
 
-# the run of one call (twinrotor simulate, compare) and a batch (twinrotor montecarlo)
-RUNS = {"cascade": "twinrotor.simulate({'controller': {'kind': 'cascade'}}, duration=0.01)",
-        "cascade-robust": "twinrotor.simulate_batch({'controller': {'kind': "
-                          "'cascade-robust'}}, n_runs=2, duration=0.01)"}
+NOISY = {"sensors": {"noise_psi": 1e-4}}
+# (config, the run: of one call as twinrotor simulate / compare, or a batch as twinrotor
+# montecarlo; whether it is a batch, what it must load, the loop it compiles itself)
+RUNS = {
+    "cascade": ({"controller": {"kind": "cascade"}},
+                "twinrotor.simulate({'controller': {'kind': 'cascade'}}, duration=0.01)",
+                False, (*CALLEES, "cascade_law"), "span_loop"),
+    "cascade-robust noisy batch": (
+        {"controller": {"kind": "cascade-robust"}, **NOISY},
+        f"twinrotor.simulate_batch({{'controller': {{'kind': 'cascade-robust'}}, **{NOISY}}}, "
+        "n_runs=2, duration=0.01)",
+        True, (*CALLEES, "cascade_robust_law"), "span_loop"),
+    "cascade-robust batch in lanes": (
+        {"controller": {"kind": "cascade-robust"}},
+        "twinrotor.simulate_batch({'controller': {'kind': 'cascade-robust'}}, n_runs=2, "
+        "duration=0.01)",
+        True, LANE_PHASES, "_run_group"),
+}
 
 
-@pytest.mark.parametrize("controller", sorted(LAW_OF))
-def test_a_run_after_the_helper_loads_its_kernels_instead_of_compiling_them(tmp_path,
-                                                                             controller):
-    cfg = resolve_config({"controller": {"kind": controller}}, duration=0.01)
-    spec = json.dumps(precompile.helper_spec(cfg))
+@pytest.mark.parametrize("case", sorted(RUNS))
+def test_a_run_after_the_helper_loads_its_kernels_instead_of_compiling_them(tmp_path, case):
+    config, run, batch, loaded_names, loop = RUNS[case]
+    cfg = resolve_config(config, duration=0.01)
+    spec = json.dumps(precompile.helper_spec(cfg, batch=batch))
     subprocess.run([sys.executable, "-m", "twinrotor.simulation.precompile"], input=spec,
                    text=True, check=True, capture_output=True, env=_env(tmp_path))
-    out = subprocess.run([sys.executable, "-c", "import twinrotor; " + RUNS[controller]],
+    out = subprocess.run([sys.executable, "-c", "import twinrotor; " + run],
                          text=True, check=True, capture_output=True,
                          env=_env(tmp_path)).stdout
-    for name in (*CALLEES, LAW_OF[controller]):
+    for name in loaded_names:
         loaded = re.search(rf"data loaded from .*\.{name}-\d+\.", out)
         saved = re.search(rf"data saved to .*\.{name}-\d+\.", out)
         assert loaded and not saved, f"{name}: the run compiled it again"
-    assert re.search(r"data saved to .*\.span_loop-\d+\.", out)  # the loop itself: compiled
+    assert re.search(rf"data saved to .*\.{loop}-\d+\.", out)  # the loop itself: compiled
 
 
 def test_no_helper_on_a_warm_cache():
@@ -78,12 +92,12 @@ def test_the_helper_has_the_law_of_every_design():
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="the helper needs a second core")
 def test_the_helper_is_stopped_when_the_command_ends(monkeypatch):
-    monkeypatch.setattr(precompile, "cache_is_cold", lambda: True)  # as on an empty cache
+    monkeypatch.setattr(precompile, "cache_is_cold", lambda lanes=False: True)  # as if empty
     started = []
     real = precompile.start_helper
 
-    def spy(cfg, controllers=()):
-        started.append(real(cfg, controllers))
+    def spy(cfg, controllers=(), batch=False):
+        started.append(real(cfg, controllers, batch))
         return started[-1]
 
     monkeypatch.setattr(precompile, "start_helper", spy)

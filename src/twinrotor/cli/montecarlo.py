@@ -69,7 +69,7 @@ def montecarlo(args: argparse.Namespace) -> int:
         raise ValueError("--resume needs --out, the folder of the interrupted study")
     out = args.out or default_out("montecarlo")
     try:
-        with compile_in_parallel(_base_config(args)):
+        with compile_in_parallel(_base_config(args), batch=True):
             result = run_montecarlo(
                 args.config, runs=args.runs, seed=args.seed, uncertainty=args.uncertainty,
                 distribution=args.distribution, initial_spread=args.initial_spread,

@@ -25,7 +25,7 @@ from twinrotor.model.inverse import (  # noqa: F401 (STATUS_*: the law's status 
     signed_sqrt,
     solve_rotor_thrusts,
 )
-from twinrotor.model.jit import inline_kernel
+from twinrotor.model.jit import inline_kernel, leaf_kernel
 from twinrotor.model.mechanical import (
     cable_and_reaction_torque,
     coriolis_matrix,
@@ -78,7 +78,7 @@ def inner_loop(w_m: float, w_t: float, w_m_ref: float, w_t_ref: float, gains, p,
     return (ge_m - g_m) / p[P.n_m], (ge_t - g_t) / p[P.n_t]
 
 
-@inline_kernel
+@leaf_kernel
 def cascade_law(x, ref, gains, p, diag):
     """The paper's controller, Eqs. 55-64: voltages (u_m, u_t, status) before saturation.
 

@@ -82,6 +82,22 @@ def _program(t, x, ref, gains, p, cstate, dt, diag):
 LAWS = {CASCADE: _cascade, PID: _pid, LQR: _lqr, CASCADE_PLUS: _cascade_plus,
         CASCADE_ROBUST: _cascade_robust, PROGRAM: _program}
 
+# The batch's SIMD lanes (``simulation.lanes``) need the law inlined into their loop over
+# the runs: a call in a loop stops LLVM's vectorizer. ``cascade_law`` itself stays a
+# separately compiled kernel for the scalar loop (the compile helper caches it,
+# ``simulation.precompile``); its twin below is the same source, inlined (its callees
+# are inline kernels). The other laws call helpers of their own, so their lanes' loop
+# stays scalar (still bit for bit the scalar loop's runs).
+_cascade_law_inlined = inline_kernel(cascade_law.py_func)
+
+
+@inline_kernel
+def _cascade_in_lanes(t, x, ref, gains, p, cstate, dt, diag):
+    return _cascade_law_inlined(x, ref, gains, p, diag)
+
+
+LANE_LAWS = {**LAWS, CASCADE: _cascade_in_lanes}
+
 
 @leaf_kernel
 def controller_step(kind: int, t: float, x, ref, gains, p, cstate, dt: float, diag):
@@ -160,6 +176,23 @@ def _law_step(law, t, x, ref, gains, p, cstate, dt, diag):
     if not isinstance(law, LawType):
         return None
     law_of_kind = LAWS[law.kind]
+
+    def impl(law, t, x, ref, gains, p, cstate, dt, diag):
+        return law_of_kind(t, x, ref, gains, p, cstate, dt, diag)
+    return impl
+
+
+def lane_law_step(law: Law, t: float, x, ref, gains, p, cstate, dt: float, diag):
+    """``law_step`` as the batch's lanes call it: the law inlined where it can be
+    (``LANE_LAWS``), the same results."""
+    return controller_step(law.kind, t, x, ref, gains, p, cstate, dt, diag)
+
+
+@overload(lane_law_step, inline="always")
+def _lane_law_step(law, t, x, ref, gains, p, cstate, dt, diag):
+    if not isinstance(law, LawType):
+        return None
+    law_of_kind = LANE_LAWS[law.kind]
 
     def impl(law, t, x, ref, gains, p, cstate, dt, diag):
         return law_of_kind(t, x, ref, gains, p, cstate, dt, diag)

@@ -7,8 +7,12 @@ substeps) are shared. Metrics are accumulated inside the compiled loop, so memor
 O(N) unless trajectories are asked for, and then only every ``record_every``-th sample
 is kept: 10,000 runs x 400 s with metrics only need a few MB.
 
-Every run goes through the same compiled ``run_kernel`` as :func:`simulate`, so a
-batch gives bit-for-bit the same numbers as the same runs made one by one.
+Every run goes through the same compiled kernels as :func:`simulate`, so a batch gives
+bit-for-bit the same numbers as the same runs made one by one: either ``run_kernel``
+itself, one run after the other in each thread, or, where it applies (runs without noise,
+input delay or rate estimator), the same period's kernels on ``simulation.lanes.LANES``
+runs side by side, which LLVM turns into SIMD code (2.7x less CPU time for the 1000-run
+benchmark, ``benchmarks/bench_speed.py --goals``).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from twinrotor.references import VECTOR_SIZE as REF_SIZE
 from twinrotor.references import Reference
 from twinrotor.simulation import layout as L
 from twinrotor.simulation.kernel import run_batch_kernel
-from twinrotor.simulation.lanes import lanes_apply, run_lanes_kernel
+from twinrotor.simulation.lanes import lanes_apply, run_lanes
 from twinrotor.simulation.run import resolve_config
 
 __all__ = ["BatchResult", "simulate_batch"]
@@ -175,7 +179,7 @@ def simulate_batch(
             rest = ((cfg.dt, steps, cfg.substeps), record_every, opts[sl],
                     record[sl] if record_every else record, metrics[sl], x_final[sl], status[sl])
             if use_lanes:
-                run_lanes_kernel(*common, shared, *rest)
+                run_lanes(*common, shared, *rest)
             else:
                 run_batch_kernel(*common, *rest)
             if progress is not None:

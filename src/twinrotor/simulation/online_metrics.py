@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from twinrotor.model.jit import inline_kernel
+from twinrotor.model.jit import leaf_kernel
 from twinrotor.simulation.layout import (
     ACC_AXIS_STRIDE,
     ACC_INPUT0,
@@ -65,7 +65,7 @@ def new_accumulators():
     return acc
 
 
-@inline_kernel
+@leaf_kernel
 def accumulate(acc, k: int, row, u_max: float, settle: float, band: float) -> None:
     """Add sample ``k`` (a record row: t, state, reference, applied voltage) to ``acc``."""
     t = row[COL_T]

@@ -11,7 +11,9 @@ loop's own compilation reaches them. They are then loaded instead of compiled. R
 cannot change: the helper only fills the cache, the same kernels with the same types.
 If the helper is late, this process compiles the kernel itself, as it would without
 a helper. The CLI's ``simulate``, ``compare`` (the law of every design compared) and
-``montecarlo`` (local runs; Dask workers compile for themselves) start one.
+``montecarlo`` (local runs; Dask workers compile for themselves) start one. For a batch
+in SIMD lanes (``simulation.lanes``, most Monte Carlo studies) the helper compiles the
+lanes' RK4 phase and control phase instead (``compile_lane_phases``).
 
 ``tests/test_precompile.py`` checks that a run after the helper loads these kernels
 instead of compiling them, which would fail if their types in the loop drifted from
@@ -33,14 +35,15 @@ import numba
 import numpy as np
 
 from twinrotor.control.dispatch import CASCADE, CASCADE_PLUS, CASCADE_ROBUST, LQR, PID
+from twinrotor.simulation.lanes import lanes_apply
 
 # the built-in compiled laws; a program's (a table of voltages) is small
 _KINDS = (CASCADE, PID, LQR, CASCADE_PLUS, CASCADE_ROBUST)
 
 
-def cache_is_cold() -> bool:
-    """True when the run loop of *these* source files has never been compiled into the
-    kernel cache.
+def cache_is_cold(lanes: bool = False) -> bool:
+    """True when the run loop of *these* source files (the batch's lanes with ``lanes``)
+    has never been compiled into the kernel cache.
 
     numba keeps each source folder's kernels in a subfolder of their own, named after
     the folder's path, so a checkout and a pip install of the same sources share the
@@ -49,18 +52,23 @@ def cache_is_cold() -> bool:
     """
     if not numba.config.CACHE_DIR:
         return False
-    from twinrotor.simulation.kernel import span_loop
-
+    if lanes:
+        from twinrotor.simulation.lanes import _run_group as loop
+    else:
+        from twinrotor.simulation.kernel import span_loop as loop
+    pattern = f"{loop.__module__.rsplit('.', 1)[-1]}.{loop.__name__}-*.nbi"
     try:
-        folder = Path(span_loop._cache._cache_path)  # where numba looks for this loop
+        folder = Path(loop._cache._cache_path)  # where numba looks for this loop
     except AttributeError:  # another numba: any install's loop counts, as before
-        return not any(Path(numba.config.CACHE_DIR).rglob("kernel.span_loop-*.nbi"))
-    return not any(folder.glob("kernel.span_loop-*.nbi"))
+        return not any(Path(numba.config.CACHE_DIR).rglob(pattern))
+    return not any(folder.glob(pattern))
 
 
-def helper_spec(cfg: Any, controllers: Sequence[Any] = ()) -> dict[str, Any] | None:
+def helper_spec(cfg: Any, controllers: Sequence[Any] = (), batch: bool = False
+                ) -> dict[str, Any] | None:
     """What the helper needs to know of a run config and of the other controller designs
-    the command will run (None: nothing to compile ahead)."""
+    the command will run (None: nothing to compile ahead). ``batch``: the command runs
+    ``simulate_batch``, which takes the SIMD lanes where they apply."""
     first_of_kind = {}  # one design per kind: the law compiles once per kind
     for c in (cfg.controller, *controllers):
         if c.kind in _KINDS:
@@ -77,20 +85,20 @@ def helper_spec(cfg: Any, controllers: Sequence[Any] = ()) -> dict[str, Any] | N
         "options": cfg.options.to_vector().tolist(),
         "dt": float(cfg.dt),
         "substeps": int(cfg.substeps),
+        "lanes": bool(batch and lanes_apply(cfg.options.to_vector()[None, :])),
     }
 
 
-def start_helper(cfg: Any, controllers: Sequence[Any] = ()) -> subprocess.Popen | None:
+def start_helper(cfg: Any, controllers: Sequence[Any] = (), batch: bool = False
+                 ) -> subprocess.Popen | None:
     """Start the helper process for ``cfg`` (and the laws of ``controllers``, designs the
-    command runs too) if the cache is cold and there is a second core; None otherwise, if
-    it cannot be started, for ``cfg`` None, or with the environment variable
-    ``TWINROTOR_COMPILE_HELPER=0``."""
+    command runs too; ``batch`` as for ``helper_spec``) if the cache is cold and there is a
+    second core; None otherwise, if it cannot be started, for ``cfg`` None, or with the
+    environment variable ``TWINROTOR_COMPILE_HELPER=0``."""
     if cfg is None or os.environ.get("TWINROTOR_COMPILE_HELPER") == "0":
         return None
-    if (os.cpu_count() or 1) < 2 or not cache_is_cold():
-        return None
-    spec = helper_spec(cfg, controllers)
-    if spec is None:
+    spec = helper_spec(cfg, controllers, batch)
+    if spec is None or (os.cpu_count() or 1) < 2 or not cache_is_cold(spec["lanes"]):
         return None
     try:
         proc = subprocess.Popen(
@@ -105,17 +113,35 @@ def start_helper(cfg: Any, controllers: Sequence[Any] = ()) -> subprocess.Popen 
 
 
 @contextlib.contextmanager
-def compile_in_parallel(cfg: Any, controllers: Sequence[Any] = ()) -> Iterator[None]:
+def compile_in_parallel(cfg: Any, controllers: Sequence[Any] = (), batch: bool = False
+                        ) -> Iterator[None]:
     """Run the block (this process' compilation) with the helper working alongside;
     the helper is stopped when the block ends (what it has not done by then, this
     process has compiled itself)."""
-    proc = start_helper(cfg, controllers)
+    proc = start_helper(cfg, controllers, batch)
     try:
         yield
     finally:
         if proc is not None and proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def compile_lane_phases(spec: dict[str, Any]) -> None:
+    """The batch's lanes (``simulation.lanes``): its RK4 phase (the largest) and its control
+    phase for each law, with the argument types of ``_run_group``, at its vector width."""
+    from twinrotor.control.dispatch import Law
+    from twinrotor.simulation import lanes
+
+    w = np.zeros(lanes.W_SIZE * lanes.LANES)
+    with lanes.wide_vectors():
+        r = np.zeros((lanes.R_GAINS + 1) * lanes.LANES)
+        lanes._advance(float(spec["dt"]) / spec["substeps"], np.int64(spec["substeps"]), r, w)
+        for law in spec["laws"]:
+            n_gains = len(law["gains"])
+            r = np.zeros((lanes.R_GAINS + n_gains) * lanes.LANES)
+            lanes._control(np.int64(0), float(spec["dt"]), np.int64(1), Law(law["kind"]),
+                           np.int64(n_gains), r, w)
 
 
 def compile_callees(spec: dict[str, Any]) -> None:
@@ -154,4 +180,5 @@ def compile_callees(spec: dict[str, Any]) -> None:
 
 
 if __name__ == "__main__":
-    compile_callees(json.load(sys.stdin))
+    _spec = json.load(sys.stdin)
+    (compile_lane_phases if _spec.get("lanes") else compile_callees)(_spec)
