@@ -134,3 +134,32 @@ def test_default_chooses_lanes_only_where_they_apply():
         default = simulate_batch(config, options=options)
         scalar = simulate_batch(config, options=options, lanes=False)
         _assert_same(default, scalar)
+
+
+def test_the_default_takes_lanes_for_chunks_that_fill_a_group(monkeypatch):
+    from twinrotor.simulation import batch as batch_module
+
+    calls = []
+    for name in ("run_lanes", "run_batch_kernel"):
+        real = getattr(batch_module, name)
+
+        def spy(*args, _real=real, _name=name):
+            calls.append(_name)
+            return _real(*args)
+
+        monkeypatch.setattr(batch_module, name, spy)
+    config = SimulationConfig(duration=0.05)
+    simulate_batch(config, n_runs=LN.LANES)
+    simulate_batch(config, n_runs=LN.LANES - 1)
+    simulate_batch(config, n_runs=3 * LN.LANES, chunk_size=LN.LANES - 1)
+    simulate_batch(config, n_runs=3, lanes=True)  # asked for: lanes, whatever the size
+    assert calls == ["run_lanes", "run_batch_kernel", *["run_batch_kernel"] * 4, "run_lanes"]
+
+
+def test_monte_carlo_chunks_are_whole_lane_groups():
+    from twinrotor.montecarlo.engine import default_chunk
+
+    for runs, threads in ((1000, 2), (200, 2), (5000, 4), (64, 1)):
+        chunk = default_chunk(runs, threads, local=True)
+        assert chunk % (LN.LANES * threads) == 0 or chunk == runs, (runs, threads, chunk)
+    assert default_chunk(20, 2, local=True) == 2  # too few runs for a group: as before

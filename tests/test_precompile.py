@@ -39,7 +39,7 @@ RUNS = {
         True, (*CALLEES, "cascade_robust_law"), "span_loop"),
     "cascade-robust batch in lanes": (
         {"controller": {"kind": "cascade-robust"}},
-        "twinrotor.simulate_batch({'controller': {'kind': 'cascade-robust'}}, n_runs=2, "
+        "twinrotor.simulate_batch({'controller': {'kind': 'cascade-robust'}}, n_runs=40, "
         "duration=0.01)",
         True, LANE_PHASES, "_run_group"),
 }
@@ -49,7 +49,7 @@ RUNS = {
 def test_a_run_after_the_helper_loads_its_kernels_instead_of_compiling_them(tmp_path, case):
     config, run, batch, loaded_names, loop = RUNS[case]
     cfg = resolve_config(config, duration=0.01)
-    spec = json.dumps(precompile.helper_spec(cfg, batch=batch))
+    spec = json.dumps(precompile.helper_spec(cfg, batch=40 if batch else 0))
     subprocess.run([sys.executable, "-m", "twinrotor.simulation.precompile"], input=spec,
                    text=True, check=True, capture_output=True, env=_env(tmp_path))
     out = subprocess.run([sys.executable, "-c", "import twinrotor; " + run],
@@ -96,7 +96,7 @@ def test_the_helper_is_stopped_when_the_command_ends(monkeypatch):
     started = []
     real = precompile.start_helper
 
-    def spy(cfg, controllers=(), batch=False):
+    def spy(cfg, controllers=(), batch=0):
         started.append(real(cfg, controllers, batch))
         return started[-1]
 

@@ -69,7 +69,7 @@ def montecarlo(args: argparse.Namespace) -> int:
         raise ValueError("--resume needs --out, the folder of the interrupted study")
     out = args.out or default_out("montecarlo")
     try:
-        with compile_in_parallel(_base_config(args), batch=True):
+        with compile_in_parallel(*_base_config(args)):
             result = run_montecarlo(
                 args.config, runs=args.runs, seed=args.seed, uncertainty=args.uncertainty,
                 distribution=args.distribution, initial_spread=args.initial_spread,
@@ -93,16 +93,23 @@ def montecarlo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _base_config(args: argparse.Namespace):
-    """The study's run config for the compile helper; None (no helper) for a Dask
-    scheduler, whose workers compile for themselves, or a file ``run_montecarlo`` will
-    refuse with its own message."""
+def _base_config(args: argparse.Namespace) -> tuple:
+    """The study's run config and its runs per chunk, for the compile helper: (config, (),
+    runs per chunk); config None (no helper) for a Dask scheduler, whose workers compile
+    for themselves, or a file ``run_montecarlo`` will refuse with its own message."""
+    import numba
+
     from twinrotor.config import SimulationConfig
+    from twinrotor.montecarlo.engine import default_chunk
     from twinrotor.montecarlo.settings import load_study
 
     if args.scheduler is not None:
-        return None
+        return None, (), 0
     try:
-        return SimulationConfig() if args.config is None else load_study(args.config)[0]
+        cfg, table = (SimulationConfig(), {}) if args.config is None else load_study(args.config)
     except Exception:
-        return None
+        return None, (), 0
+    runs = args.runs or table.get("runs") or 0  # none given: the study stops with an error
+    chunk = args.chunk_size or table.get("chunk_size") or default_chunk(
+        max(runs, 1), args.threads or numba.get_num_threads(), local=True)
+    return cfg, (), min(runs, chunk)

@@ -233,9 +233,10 @@ def rk4_stage(stage: int, h: float, x0: float, x1: float, x2: float, x3: float, 
     derivative and the running sum k1 + 2 k2 + 2 k3 + k4, each a 6-tuple, from ``d`` (the
     previous stage's derivative) and ``acc`` (the sum so far); both are ignored at stage 0.
 
-    The stage's state is x + (h/2) d, x + (h/2) d, x + h d, selected as x itself at the
-    first stage (not x + 0 * d, which would turn -0.0 into 0.0); the sum is taken left to
-    right, as the written-out form did."""
+    The state of stages 1, 2 and 3 is x + (h/2) d, x + (h/2) d and x + h d; that of stage
+    0 is x itself, selected (not x + 0 * d, which would turn -0.0 into 0.0). The sum is
+    taken left to right, as the written-out form did. ``rk4_step`` calls the stages in a
+    loop, the batch's lanes (``simulation.lanes``) one stage at a time for all runs."""
     f = h if stage == 3 else 0.5 * h
     first = stage == 0
     d0, d1, d2, d3, d4, d5 = d

@@ -275,16 +275,20 @@ def _check_threads(threads: int | None) -> None:
                          f"(NUMBA_NUM_THREADS = {most})")
 
 
-def _warm_up(cfg: SimulationConfig, draws, every: int, threads: int | None) -> None:
-    """Compile or load the batch kernel before the progress bar starts (saying so)."""
+def _warm_up(cfg: SimulationConfig, draws, every: int, threads: int | None, chunk: int
+             ) -> None:
+    """Compile or load the batch kernel before the progress bar starts (saying so): one
+    period of the first chunk's runs, so that the same loop (SIMD lanes or scalar) is
+    chosen as for the chunks."""
     if draws.params.shape[0] < 2:
         return
     from twinrotor._progress import notice_if_slow
 
     short = cfg.replace(duration=cfg.dt)
+    rows = slice(0, max(2, chunk))
     with notice_if_slow():
-        engine.run_chunk(short, draws.params[:2], draws.initial_states[:2], draws.options[:2],
-                         every, threads)
+        engine.run_chunk(short, draws.params[rows], draws.initial_states[rows],
+                         draws.options[rows], every, threads)
 
 
 def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite, resume
@@ -380,7 +384,7 @@ def _execute(cfg, settings, client, threads, progress, out_dir, manifest, csv, p
     todo = [i for i in range(len(bounds)) if i not in frames]
     done = n - sum(bounds[i][1] - bounds[i][0] for i in todo)
     if client is None and todo and progress is True:
-        _warm_up(cfg, draws, every, threads)
+        _warm_up(cfg, draws, every, threads, bounds[0][1] - bounds[0][0])
     bar = tqdm(total=n, initial=done, unit="run", desc="montecarlo", file=sys.stderr,
                disable=progress is not True, dynamic_ncols=True)
     start = time.perf_counter()

@@ -21,6 +21,7 @@ from twinrotor.config import SimulationConfig
 from twinrotor.sampling import sample_parameter_vectors
 from twinrotor.simulation import layout as L
 from twinrotor.simulation.batch import simulate_batch
+from twinrotor.simulation.lanes import LANES
 
 from .settings import MonteCarloSettings
 
@@ -128,9 +129,16 @@ def chunk_bounds(n: int, chunk: int) -> list[tuple[int, int]]:
 
 def default_chunk(n: int, workers: int, *, local: bool) -> int:
     """About 40 chunks (at least 4 per Dask worker thread); locally at least one run
-    per numba thread, so that a chunk keeps every core busy."""
+    per numba thread, so that a chunk keeps every core busy, and, from LANES runs per
+    thread on, whole groups of the batch's SIMD lanes (``simulation.lanes``: a chunk of
+    fewer runs than a group takes the scalar loop, and a partial group computes its empty
+    lanes all the same)."""
     if local:
-        return max(1, min(n, max(workers, math.ceil(n / 40))))
+        size = max(workers, math.ceil(n / 40))
+        group = LANES * workers
+        if n >= group:
+            size = math.ceil(size / group) * group
+        return max(1, min(n, size))
     return max(min(n, 2), math.ceil(n / max(40, 4 * workers)))
 
 

@@ -33,7 +33,7 @@ from twinrotor.references import VECTOR_SIZE as REF_SIZE
 from twinrotor.references import Reference
 from twinrotor.simulation import layout as L
 from twinrotor.simulation.kernel import run_batch_kernel
-from twinrotor.simulation.lanes import lanes_apply, run_lanes
+from twinrotor.simulation.lanes import LANES, lanes_apply, run_lanes
 from twinrotor.simulation.run import resolve_config
 
 __all__ = ["BatchResult", "simulate_batch"]
@@ -120,8 +120,8 @@ def simulate_batch(
     ``lanes`` chooses the loop: ``simulation.lanes`` (several runs side by side in SIMD
     lanes, 2-4x faster) or one run after the other (``kernel.run_batch_kernel``). Both
     give bit for bit the same results. By default (None) the lanes are used where they
-    apply: runs without noise, delay or rate estimator (``lanes.lanes_apply``); True
-    raises a ValueError where they do not.
+    apply (runs without noise, delay or rate estimator: ``lanes.lanes_apply``) and a chunk
+    holds at least ``lanes.LANES`` runs; True raises a ValueError where they do not apply.
     """
     cfg = resolve_config(config, duration=duration)
     given = [a for a in (params, initial_states, gains, references, options, controller_params)
@@ -160,12 +160,14 @@ def simulate_batch(
     metrics = np.full((n, L.N_METRICS), np.nan)
     x_final = np.empty((n, 6))
     status = np.zeros((n, 2), dtype=np.int64)
-    use_lanes = lanes_apply(opts) if lanes is None else bool(lanes)
+    chunk = chunk_size or n
+    # by default, lanes where they apply and a chunk fills a group: a group of fewer runs
+    # computes its empty lanes all the same (2 runs in lanes cost what 32 do)
+    use_lanes = lanes_apply(opts) and min(chunk, n) >= LANES if lanes is None else bool(lanes)
     if use_lanes and not lanes_apply(opts):
         raise ValueError("lanes=True needs runs without noise (seed < 0), without an input "
                          "delay and with the exact rates ([estimator] kind = \"exact\")")
     shared = bool(np.all(refs == refs[0]))
-    chunk = chunk_size or n
     old_threads = numba.get_num_threads()
     if threads is not None:
         numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))

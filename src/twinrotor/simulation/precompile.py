@@ -35,7 +35,7 @@ import numba
 import numpy as np
 
 from twinrotor.control.dispatch import CASCADE, CASCADE_PLUS, CASCADE_ROBUST, LQR, PID
-from twinrotor.simulation.lanes import lanes_apply
+from twinrotor.simulation.lanes import LANES, lanes_apply
 
 # the built-in compiled laws; a program's (a table of voltages) is small
 _KINDS = (CASCADE, PID, LQR, CASCADE_PLUS, CASCADE_ROBUST)
@@ -64,11 +64,12 @@ def cache_is_cold(lanes: bool = False) -> bool:
     return not any(folder.glob(pattern))
 
 
-def helper_spec(cfg: Any, controllers: Sequence[Any] = (), batch: bool = False
+def helper_spec(cfg: Any, controllers: Sequence[Any] = (), batch: int = 0
                 ) -> dict[str, Any] | None:
     """What the helper needs to know of a run config and of the other controller designs
-    the command will run (None: nothing to compile ahead). ``batch``: the command runs
-    ``simulate_batch``, which takes the SIMD lanes where they apply."""
+    the command will run (None: nothing to compile ahead). ``batch``: the runs per call of
+    ``simulate_batch`` if the command runs batches (0: it does not); from ``LANES`` runs
+    on these take the SIMD lanes where they apply."""
     first_of_kind = {}  # one design per kind: the law compiles once per kind
     for c in (cfg.controller, *controllers):
         if c.kind in _KINDS:
@@ -85,11 +86,11 @@ def helper_spec(cfg: Any, controllers: Sequence[Any] = (), batch: bool = False
         "options": cfg.options.to_vector().tolist(),
         "dt": float(cfg.dt),
         "substeps": int(cfg.substeps),
-        "lanes": bool(batch and lanes_apply(cfg.options.to_vector()[None, :])),
+        "lanes": bool(batch >= LANES and lanes_apply(cfg.options.to_vector()[None, :])),
     }
 
 
-def start_helper(cfg: Any, controllers: Sequence[Any] = (), batch: bool = False
+def start_helper(cfg: Any, controllers: Sequence[Any] = (), batch: int = 0
                  ) -> subprocess.Popen | None:
     """Start the helper process for ``cfg`` (and the laws of ``controllers``, designs the
     command runs too; ``batch`` as for ``helper_spec``) if the cache is cold and there is a
@@ -113,7 +114,7 @@ def start_helper(cfg: Any, controllers: Sequence[Any] = (), batch: bool = False
 
 
 @contextlib.contextmanager
-def compile_in_parallel(cfg: Any, controllers: Sequence[Any] = (), batch: bool = False
+def compile_in_parallel(cfg: Any, controllers: Sequence[Any] = (), batch: int = 0
                         ) -> Iterator[None]:
     """Run the block (this process' compilation) with the helper working alongside;
     the helper is stopped when the block ends (what it has not done by then, this
