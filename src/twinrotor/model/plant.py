@@ -227,31 +227,32 @@ def apply_stops(x, p) -> None:
 
 @inline_kernel
 def rk4_stage(stage: int, h: float, x0: float, x1: float, x2: float, x3: float, x4: float,
-              x5: float, d, acc, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float,
-              lock: int):
+              x5: float, d0: float, d1: float, d2: float, d3: float, d4: float, d5: float,
+              s0: float, s1: float, s2: float, s3: float, s4: float, s5: float, u_m: float,
+              u_t: float, p, tau_psi: float, tau_phi: float, lock: int):
     """Stage ``stage`` (0-3) of a classic RK4 step of length h from (x0..x5): the stage's
-    derivative and the running sum k1 + 2 k2 + 2 k3 + k4, each a 6-tuple, from ``d`` (the
-    previous stage's derivative) and ``acc`` (the sum so far); both are ignored at stage 0.
+    derivative d0..d5 and the running sum s0..s5 of k1 + 2 k2 + 2 k3 + k4, from those of
+    the previous stage (ignored at stage 0), as one 12-tuple.
 
     The state of stages 1, 2 and 3 is x + (h/2) d, x + (h/2) d and x + h d; that of stage
     0 is x itself, selected (not x + 0 * d, which would turn -0.0 into 0.0). The sum is
-    taken left to right, as the written-out form did. ``rk4_step`` calls the stages in a
-    loop, the batch's lanes (``simulation.lanes``) one stage at a time for all runs."""
+    taken left to right, as ``rk4_step`` does (whose loop body this is): the batch's
+    lanes (``simulation.lanes``) make one stage at a time for all runs."""
     f = h if stage == 3 else 0.5 * h
     first = stage == 0
-    d0, d1, d2, d3, d4, d5 = d
-    k = _rhs(
+    d0, d1, d2, d3, d4, d5 = _rhs(
         x0 if first else x0 + f * d0, x1 if first else x1 + f * d1,
         x2 if first else x2 + f * d2, x3 if first else x3 + f * d3,
         x4 if first else x4 + f * d4, x5 if first else x5 + f * d5,
         u_m, u_t, p, tau_psi, tau_phi, lock)
     if first:
-        return k, k
-    s0, s1, s2, s3, s4, s5 = acc
-    if stage == 3:
-        return k, (s0 + k[0], s1 + k[1], s2 + k[2], s3 + k[3], s4 + k[4], s5 + k[5])
-    return k, (s0 + 2.0 * k[0], s1 + 2.0 * k[1], s2 + 2.0 * k[2], s3 + 2.0 * k[3],
-               s4 + 2.0 * k[4], s5 + 2.0 * k[5])
+        s0, s1, s2, s3, s4, s5 = d0, d1, d2, d3, d4, d5
+    elif stage == 3:
+        s0, s1, s2, s3, s4, s5 = s0 + d0, s1 + d1, s2 + d2, s3 + d3, s4 + d4, s5 + d5
+    else:
+        s0, s1, s2 = s0 + 2.0 * d0, s1 + 2.0 * d1, s2 + 2.0 * d2
+        s3, s4, s5 = s3 + 2.0 * d3, s4 + 2.0 * d4, s5 + 2.0 * d5
+    return d0, d1, d2, d3, d4, d5, s0, s1, s2, s3, s4, s5
 
 
 @leaf_kernel
@@ -260,25 +261,53 @@ def rk4_step(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: fl
     """One classic RK4 step of length h (s) in place on x, then the stop impacts.
 
     ``lock`` pins axes (``LOCK_*``, see ``plant_rhs_locked``). The stages live in scalars
-    (``rk4_stage``, inlined: one copy in a loop over the stages, for compile time); ``work``
-    is no longer used and stays in the signature for the callers. Same operations, same
+    (``_rhs``, inlined: one copy in a loop over the stages, for compile time); ``work`` is
+    no longer used and stays in the signature for the callers. Same operations, same
     order as the array form: x + (h/2) k1, x + (h/2) k2, x + h k3,
     x + h/6 (k1 + 2 k2 + 2 k3 + k4).
+
+    The loop's body is ``rk4_stage`` written out: calling that inline kernel here takes
+    2 s more to compile (a first run's cold start); ``tests/test_lanes.py`` compares the
+    batch's lanes, which call ``rk4_stage``, with this step bit for bit.
     """
     x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
-    d = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    acc = d
+    hh = 0.5 * h
+    # the four stages in a loop, so that the inlined right-hand side is compiled once;
+    # s0..s5 sum k1 + 2 k2 + 2 k3 + k4 left to right, as the written-out form did
+    d0, d1, d2, d3, d4, d5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    s0, s1, s2, s3, s4, s5 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     for stage in range(4):
-        d, acc = rk4_stage(stage, h, x0, x1, x2, x3, x4, x5, d, acc, u_m, u_t, p, tau_psi,
-                           tau_phi, lock)
-    rk4_finish(x, h, acc, p)
+        # one call site of the inlined right-hand side: the stage's state is selected,
+        # x itself at the first stage (not x + 0 * d, which would turn -0.0 into 0.0)
+        f = h if stage == 3 else hh
+        first = stage == 0
+        d0, d1, d2, d3, d4, d5 = _rhs(
+            x0 if first else x0 + f * d0, x1 if first else x1 + f * d1,
+            x2 if first else x2 + f * d2, x3 if first else x3 + f * d3,
+            x4 if first else x4 + f * d4, x5 if first else x5 + f * d5,
+            u_m, u_t, p, tau_psi, tau_phi, lock)
+        if first:
+            s0, s1, s2, s3, s4, s5 = d0, d1, d2, d3, d4, d5
+        elif stage == 3:
+            s0, s1, s2, s3, s4, s5 = s0 + d0, s1 + d1, s2 + d2, s3 + d3, s4 + d4, s5 + d5
+        else:
+            s0, s1, s2 = s0 + 2.0 * d0, s1 + 2.0 * d1, s2 + 2.0 * d2
+            s3, s4, s5 = s3 + 2.0 * d3, s4 + 2.0 * d4, s5 + 2.0 * d5
+    h6 = h / 6.0
+    x[0] += h6 * s0
+    x[1] += h6 * s1
+    x[2] += h6 * s2
+    x[3] += h6 * s3
+    x[4] += h6 * s4
+    x[5] += h6 * s5
+    apply_stops(x, p)
 
 
 @inline_kernel
-def rk4_finish(x, h: float, acc, p) -> None:
+def rk4_finish(x, h: float, s0: float, s1: float, s2: float, s3: float, s4: float,
+               s5: float, p) -> None:
     """x <- x + h/6 (k1 + 2 k2 + 2 k3 + k4), then the stop impacts (``apply_stops``)."""
     h6 = h / 6.0
-    s0, s1, s2, s3, s4, s5 = acc
     x[0] += h6 * s0
     x[1] += h6 * s1
     x[2] += h6 * s2

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 
-from twinrotor.model.jit import inline_kernel
+from twinrotor.model.jit import leaf_kernel
 
 # fdlibm e_rem_pio2.c: 2/pi, and pi/2 in three 33-bit parts with their tails
 _INV_PIO2 = 6.36619772367581382433e-01
@@ -34,7 +34,7 @@ _C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015
 _C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
 
 
-@inline_kernel
+@leaf_kernel
 def sin_cos(x: float) -> tuple[float, float]:
     """(sin x, cos x), each within 1 ulp, without a call or a branch (module docstring)."""
     fn = math.floor(x * _INV_PIO2 + 0.5)  # nearest multiple of pi/2
@@ -53,8 +53,8 @@ def sin_cos(x: float) -> tuple[float, float]:
     hz = 0.5 * z
     a = 1.0 - hz
     kc = a + (((1.0 - a) - hz) + (z * rc - y0 * y1))
-    q = fn - 4.0 * math.floor(0.25 * fn)  # quadrant 0..3
-    odd = q == 1.0 or q == 3.0
+    q = fn - 4.0 * math.floor(0.25 * fn)  # quadrant 0..3; selects, not short-circuits
+    odd = abs(q - 2.0) == 1.0  # 1 or 3
     s = kc if odd else ks
     c = ks if odd else kc
-    return (-s if q >= 2.0 else s), (-c if q == 1.0 or q == 2.0 else c)
+    return (-s if q >= 2.0 else s), (-c if abs(q - 1.5) < 1.0 else c)  # cos < 0 in 1, 2

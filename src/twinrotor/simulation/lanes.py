@@ -200,20 +200,17 @@ def _advance(h, substeps, R, W):
             for j in range(LANES):
                 opts = lane_view(R, R_OPT, j, N_OPTIONS)
                 x = lane_view(W, W_X, j, 6)
-                d = lane_view(W, W_STAGE, j, 6)
-                acc = lane_view(W, W_STAGE_SUM, j, 6)
-                k, s = rk4_stage(stage, h, x[0], x[1], x[2], x[3], x[4], x[5],
-                                 (d[0], d[1], d[2], d[3], d[4], d[5]),
-                                 (acc[0], acc[1], acc[2], acc[3], acc[4], acc[5]),
-                                 W[W_U * LANES + j], W[(W_U + 1) * LANES + j],
-                                 lane_view(R, R_P, j, VECTOR_SIZE), opts[OPT_TAU_PSI],
-                                 opts[OPT_TAU_PHI], int(opts[OPT_LOCK]))
-                d[0], d[1], d[2], d[3], d[4], d[5] = k
-                acc[0], acc[1], acc[2], acc[3], acc[4], acc[5] = s
+                d = lane_view(W, W_STAGE, j, 12)  # the stage's derivative, then the sum
+                d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11] = (
+                    rk4_stage(stage, h, x[0], x[1], x[2], x[3], x[4], x[5], d[0], d[1], d[2],
+                              d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
+                              W[W_U * LANES + j], W[(W_U + 1) * LANES + j],
+                              lane_view(R, R_P, j, VECTOR_SIZE), opts[OPT_TAU_PSI],
+                              opts[OPT_TAU_PHI], int(opts[OPT_LOCK])))
         for j in range(LANES):
-            acc = lane_view(W, W_STAGE_SUM, j, 6)
-            rk4_finish(lane_view(W, W_X, j, 6), h, (acc[0], acc[1], acc[2], acc[3], acc[4],
-                                                    acc[5]), lane_view(R, R_P, j, VECTOR_SIZE))
+            s = lane_view(W, W_STAGE_SUM, j, 6)
+            rk4_finish(lane_view(W, W_X, j, 6), h, s[0], s[1], s[2], s[3], s[4], s[5],
+                       lane_view(R, R_P, j, VECTOR_SIZE))
 
 
 @njit(cache=True, error_model="numpy")
