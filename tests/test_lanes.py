@@ -163,3 +163,11 @@ def test_monte_carlo_chunks_are_whole_lane_groups():
         chunk = default_chunk(runs, threads, local=True)
         assert chunk % (LN.LANES * threads) == 0 or chunk == runs, (runs, threads, chunk)
     assert default_chunk(20, 2, local=True) == 2  # too few runs for a group: as before
+
+
+def test_a_group_whose_runs_all_fail_stops_and_reports_each():
+    x0 = np.zeros((LN.LANES, 6))
+    x0[:, 0] = math.pi / 2  # E(q) singular for every run: each law fails at sample 0
+    lanes, scalar = _both(SimulationConfig(duration=2.0), initial_states=x0)
+    _assert_same(lanes, scalar)
+    assert (lanes.status == [1, 0]).all()

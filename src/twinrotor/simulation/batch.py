@@ -11,8 +11,8 @@ Every run goes through the same compiled kernels as :func:`simulate`, so a batch
 bit-for-bit the same numbers as the same runs made one by one: either ``run_kernel``
 itself, one run after the other in each thread, or, where it applies (runs without noise,
 input delay or rate estimator), the same period's kernels on ``simulation.lanes.LANES``
-runs side by side, which LLVM turns into SIMD code (2.7x less CPU time for the 1000-run
-benchmark, ``benchmarks/bench_speed.py --goals``).
+runs side by side, which LLVM turns into SIMD code (2.7-3.1x less CPU time for the 1000-run
+benchmark, ``benchmarks/bench_lanes.py``).
 """
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ def simulate_batch(
     called with the number of runs finished after each chunk.
 
     ``lanes`` chooses the loop: ``simulation.lanes`` (several runs side by side in SIMD
-    lanes, 2-4x faster) or one run after the other (``kernel.run_batch_kernel``). Both
+    lanes, about 3x faster) or one run after the other (``kernel.run_batch_kernel``). Both
     give bit for bit the same results. By default (None) the lanes are used where they
     apply (runs without noise, delay or rate estimator: ``lanes.lanes_apply``) and a chunk
     holds at least ``lanes.LANES`` runs; True raises a ValueError where they do not apply.

@@ -247,7 +247,7 @@ def _run_group(lo, x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, shared
             elif running[j] and record_every > 0 and k % record_every == 0:
                 for c in range(N_SIGNALS):
                     record[lo + j, k // record_every, c] = W[(W_ROW + c) * LANES + j]
-        if k == n_steps:
+        if k == n_steps or not running.any():  # the end, or every run has failed
             break
         _advance(h, substeps, R, W)
         for j in range(LANES):
