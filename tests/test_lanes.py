@@ -171,3 +171,14 @@ def test_a_group_whose_runs_all_fail_stops_and_reports_each():
     lanes, scalar = _both(SimulationConfig(duration=2.0), initial_states=x0)
     _assert_same(lanes, scalar)
     assert (lanes.status == [1, 0]).all()
+
+
+def test_the_compile_mute_gives_stderr_back(capfd):
+    """LLVM's remarks are muted while the lane kernels compile; stderr works after."""
+    import os
+
+    with LN._quiet_llvm():
+        os.write(2, b"muted\n")
+    os.write(2, b"heard\n")
+    err = capfd.readouterr().err
+    assert "heard" in err and "muted" not in err

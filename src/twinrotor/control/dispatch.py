@@ -173,13 +173,7 @@ def _law_step(law, t, x, ref, gains, p, cstate, dt, diag):
         def impl(law, t, x, ref, gains, p, cstate, dt, diag):
             return controller_step(law, t, x, ref, gains, p, cstate, dt, diag)
         return impl
-    if not isinstance(law, LawType):
-        return None
-    law_of_kind = LAWS[law.kind]
-
-    def impl(law, t, x, ref, gains, p, cstate, dt, diag):
-        return law_of_kind(t, x, ref, gains, p, cstate, dt, diag)
-    return impl
+    return _law_of_kind(law, LAWS)
 
 
 def lane_law_step(law: Law, t: float, x, ref, gains, p, cstate, dt: float, diag):
@@ -190,9 +184,15 @@ def lane_law_step(law: Law, t: float, x, ref, gains, p, cstate, dt: float, diag)
 
 @overload(lane_law_step, inline="always")
 def _lane_law_step(law, t, x, ref, gains, p, cstate, dt, diag):
+    return _law_of_kind(law, LANE_LAWS)
+
+
+def _law_of_kind(law, table):
+    """The implementation of an overload above for a ``Law``: ``table``'s law of its kind
+    (None for another type: numba then reports no matching signature)."""
     if not isinstance(law, LawType):
         return None
-    law_of_kind = LANE_LAWS[law.kind]
+    law_of_kind = table[law.kind]
 
     def impl(law, t, x, ref, gains, p, cstate, dt, diag):
         return law_of_kind(t, x, ref, gains, p, cstate, dt, diag)

@@ -58,13 +58,11 @@ from twinrotor.simulation.layout import (
     OPT_LOCK,
     OPT_SEED,
     OPT_SETTLE_TIME,
-    OPT_TAU_PHI,
-    OPT_TAU_PSI,
     STATUS_DIVERGED,
     STATUS_OK,
 )
 from twinrotor.simulation.online_metrics import accumulate, finish_metrics, new_accumulators
-from twinrotor.simulation.step import divergence_status, measure, write_row
+from twinrotor.simulation.step import disturbance, divergence_status, measure, write_row
 
 # the accumulators inlined into the lanes' loop (a call would stop the vectorizer); the
 # scalar loop calls ``accumulate`` itself, which the compile helper caches
@@ -199,14 +197,15 @@ def _advance(h, substeps, R, W):
         for stage in range(4):
             for j in range(LANES):
                 opts = lane_view(R, R_OPT, j, N_OPTIONS)
+                tau_psi, tau_phi = disturbance(opts, False)  # no draws in lanes
                 x = lane_view(W, W_X, j, 6)
                 d = lane_view(W, W_STAGE, j, 12)  # the stage's derivative, then the sum
                 d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11] = (
                     rk4_stage(stage, h, x[0], x[1], x[2], x[3], x[4], x[5], d[0], d[1], d[2],
                               d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
                               W[W_U * LANES + j], W[(W_U + 1) * LANES + j],
-                              lane_view(R, R_P, j, VECTOR_SIZE), opts[OPT_TAU_PSI],
-                              opts[OPT_TAU_PHI], int(opts[OPT_LOCK])))
+                              lane_view(R, R_P, j, VECTOR_SIZE), tau_psi, tau_phi,
+                              int(opts[OPT_LOCK])))
         for j in range(LANES):
             s = lane_view(W, W_STAGE_SUM, j, 6)
             rk4_finish(lane_view(W, W_X, j, 6), h, s[0], s[1], s[2], s[3], s[4], s[5],
