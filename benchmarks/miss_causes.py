@@ -1,0 +1,105 @@
+"""Which physical terms make cascade-robust miss the plants it misses at ±10 %?
+
+Run: ``python benchmarks/miss_causes.py [--runs 1000] [--uncertainty 0.1]`` (about a
+minute on two cores, compilation included).
+
+The study of ``configs/montecarlo-cascade-robust.toml`` (same seed, same plants) is run
+once as shipped, to find the plants cascade-robust misses. Those plants are then run again
+with one physical term at a time taken out of the plant, and out of the controller's model
+too, so that no model error remains: the controller is given the modified plant's own
+parameters (``simulate_batch(..., controller_params=...)``). A term whose removal brings a
+plant into the band is what keeps it out. The terms:
+
+- ``k_gm``: the main rotor's reaction torque on yaw, -k_gm cos(psi) omega_dot_m (Eq. 53);
+- ``k_gt``: the tail rotor's reaction torque on pitch, -k_gt omega_dot_t (Eq. 53);
+- ``u_max``: the 2.5 V limit of both voltages (raised to 10 V).
+
+Two rows run the whole study with a term removed from the plant and from the nominal model
+(the controller keeps the nominal model otherwise): what the share would be on a rig
+without that term.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from twinrotor.montecarlo.engine import draw
+from twinrotor.montecarlo.settings import load_study, resolve_settings
+from twinrotor.parameters import Parameters
+from twinrotor.simulation import layout as L
+from twinrotor.simulation.batch import simulate_batch
+
+STUDY = Path(__file__).resolve().parents[1] / "configs" / "montecarlo-cascade-robust.toml"
+# (row name, parameter changes): applied to the plant and to the controller's model
+TERMS = {
+    "exact model": {},
+    "exact, no k_gm": {"k_gm": 0.0},
+    "exact, no k_gt": {"k_gt": 0.0},
+    "exact, no reaction torques": {"k_gm": 0.0, "k_gt": 0.0},
+    "exact, u_max 10 V": {"u_max": 10.0},
+    "exact, no k_gm, u_max 10 V": {"k_gm": 0.0, "u_max": 10.0},
+}
+
+
+def without(vectors: np.ndarray, changes: dict[str, float]) -> np.ndarray:
+    """The packed parameter vectors with ``changes`` applied (derived entries recomputed)."""
+    if not changes:
+        return vectors.copy()
+    return np.array([dataclasses.replace(Parameters.from_vector(v), **changes).to_vector()
+                     for v in vectors])
+
+
+def settled_errors(cfg, draws, rows, plant: np.ndarray, model: np.ndarray | None):
+    """Max |e| of the larger axis after the settle time (rad) of ``draws[rows]`` with the
+    given plant and controller-model vectors; inf for a run that did not finish."""
+    res = simulate_batch(cfg, params=plant, initial_states=draws.initial_states[rows],
+                         options=draws.options[rows], controller_params=model)
+    m = res.metrics
+    e = np.maximum(m[:, L.METRICS.index("e_psi_max_settled")],
+                   m[:, L.METRICS.index("e_phi_max_settled")])
+    return np.where(res.ok, e, np.inf)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=1000)
+    ap.add_argument("--uncertainty", type=float, default=None)
+    args = ap.parse_args()
+    cfg, raw = load_study(STUDY)
+    overrides = {"runs": args.runs}
+    if args.uncertainty is not None:
+        overrides["uncertainty"] = args.uncertainty
+    settings = resolve_settings(raw, **overrides)
+    draws = draw(cfg, settings)
+    every = np.arange(settings.runs)
+    start = time.perf_counter()
+    shipped = settled_errors(cfg, draws, every, draws.params, None) < settings.band
+    misses = np.flatnonzero(~shipped)
+    print(f"as shipped: {100 * shipped.mean():.1f} % in band, misses {misses.size} plants "
+          f"({time.perf_counter() - start:.0f} s): {misses.tolist()}", flush=True)
+    if misses.size == 0:
+        return
+    print(f"\nthe {misses.size} misses, each term out of plant and model (max error after "
+          f"{settings.after:g} s, mrad):")
+    for name, changes in TERMS.items():
+        plant = without(draws.params[misses], changes)
+        e = settled_errors(cfg, draws, misses, plant, plant)
+        print(f"{name:28s} in band {(e < settings.band).sum():3d} / {misses.size}   "
+              + " ".join(f"{1e3 * v:.0f}" for v in e), flush=True)
+    nominal = cfg.params.to_vector()
+    print("\nthe whole study, the term out of every plant and of the nominal model:")
+    for name, changes in (("no k_gm", {"k_gm": 0.0}),
+                          ("no k_gm, u_max 10 V", {"k_gm": 0.0, "u_max": 10.0})):
+        plant = without(draws.params, changes)
+        model = np.tile(without(nominal[None, :], changes)[0], (settings.runs, 1))
+        e = settled_errors(cfg, draws, every, plant, model)
+        print(f"{name:28s} in band {100 * (e < settings.band).mean():5.1f} %", flush=True)
+
+
+if __name__ == "__main__":
+    main()
