@@ -40,3 +40,13 @@ def test_importing_twinrotor_marks_its_folder_as_used():
 
 def test_a_missing_parent_removes_nothing(tmp_path):
     assert _jit.prune_unused(tmp_path / "absent", keep=tmp_path / "x") == []
+
+
+def test_a_folder_with_other_files_is_kept(tmp_path):
+    current = _folder(tmp_path, "kernels-00000000000000aa", 0.0)
+    mixed = _folder(tmp_path, "kernels-00000000000000dd", 400.0)
+    (mixed / "notes.txt").write_text("a user's file")
+    stamp = time.time() - 400 * 86400.0
+    os.utime(mixed, (stamp, stamp))
+    assert _jit.prune_unused(tmp_path, keep=current) == []
+    assert (mixed / "notes.txt").exists()

@@ -49,13 +49,33 @@ UNUSED_DAYS = 30  # a kernels folder no process has used for this long is remove
 _KERNELS = re.compile(r"kernels-[0-9a-f]{16}")
 
 
+_KERNEL_FILES = (".nbi", ".nbc")  # numba's index and data files
+
+
+def _holds_only_kernels(folder: str) -> bool:
+    """True if every file under ``folder`` is a numba cache file: a folder that happens to
+    have our name but holds anything else (a user's files) is never removed."""
+    try:
+        for _root, _dirs, files in os.walk(folder, onerror=_raise):
+            if any(not name.endswith(_KERNEL_FILES) for name in files):
+                return False
+    except OSError:
+        return False
+    return True
+
+
+def _raise(error: OSError) -> None:
+    raise error
+
+
 def prune_unused(parent: Path, keep: Path, days: float = UNUSED_DAYS) -> list[Path]:
     """Remove the kernel folders of other source versions (``kernels-<hash>`` in
     ``parent``) that no process has used for ``days`` days: each version of twinrotor, and
     each edit of a checkout, starts a folder of its own (about 5 MB), and nothing else
     would remove the old ones. Every import marks its own folder as used, so a version
     still installed somewhere loses its folder only after a month unused, and then
-    compiles once more. Returns the folders removed; errors leave a folder in place."""
+    compiles once more. A folder that holds anything but numba's cache files is kept.
+    Returns the folders removed; errors leave a folder in place."""
     cutoff = time.time() - days * 86400.0
     removed = []
     try:
@@ -69,7 +89,7 @@ def prune_unused(parent: Path, keep: Path, days: float = UNUSED_DAYS) -> list[Pa
             unused = entry.is_dir(follow_symlinks=False) and entry.stat().st_mtime < cutoff
         except OSError:
             continue
-        if unused:
+        if unused and _holds_only_kernels(entry.path):
             shutil.rmtree(entry.path, ignore_errors=True)
             removed.append(Path(entry.path))
     return removed
