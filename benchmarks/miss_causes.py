@@ -1,7 +1,7 @@
 """Which physical terms make cascade-robust miss the plants it misses at ±10 %?
 
-Run: ``python benchmarks/miss_causes.py [--runs 1000] [--uncertainty 0.1]`` (about a
-minute on two cores, compilation included).
+Run: ``python benchmarks/miss_causes.py [--runs 1000] [--uncertainty 0.1]`` (a minute or
+two on two cores, compilation included).
 
 The study of ``configs/montecarlo-cascade-robust.toml`` (same seed, same plants) is run
 once as shipped, to find the plants cascade-robust misses. Those plants are then run again
@@ -12,7 +12,10 @@ plant into the band is what keeps it out. The terms:
 
 - ``k_gm``: the main rotor's reaction torque on yaw, -k_gm cos(psi) omega_dot_m (Eq. 53);
 - ``k_gt``: the tail rotor's reaction torque on pitch, -k_gt omega_dot_t (Eq. 53);
-- ``u_max``: the 2.5 V limit of both voltages (raised to 10 V).
+- ``u_max``: the 2.5 V limit of both voltages (raised four times, to about 10 V).
+
+``k_gm / 4`` keeps a quarter of that reaction torque: how much of it a law would have to
+cancel.
 
 Two rows run the whole study with a term removed from the plant and from the nominal model
 (the controller keeps the nominal model otherwise): what the share would be on a rig
@@ -35,23 +38,29 @@ from twinrotor.simulation import layout as L
 from twinrotor.simulation.batch import simulate_batch
 
 STUDY = Path(__file__).resolve().parents[1] / "configs" / "montecarlo-cascade-robust.toml"
-# (row name, parameter changes): applied to the plant and to the controller's model
+# (row name, factors on parameters): applied to the plant and to the controller's model
 TERMS = {
     "exact model": {},
     "exact, no k_gm": {"k_gm": 0.0},
+    "exact, k_gm / 4": {"k_gm": 0.25},
     "exact, no k_gt": {"k_gt": 0.0},
     "exact, no reaction torques": {"k_gm": 0.0, "k_gt": 0.0},
-    "exact, u_max 10 V": {"u_max": 10.0},
-    "exact, no k_gm, u_max 10 V": {"k_gm": 0.0, "u_max": 10.0},
+    "exact, u_max x 4": {"u_max": 4.0},
+    "exact, no k_gm, u_max x 4": {"k_gm": 0.0, "u_max": 4.0},
 }
 
 
-def without(vectors: np.ndarray, changes: dict[str, float]) -> np.ndarray:
-    """The packed parameter vectors with ``changes`` applied (derived entries recomputed)."""
-    if not changes:
+def scaled(vectors: np.ndarray, factors: dict[str, float]) -> np.ndarray:
+    """The packed parameter vectors with each named parameter multiplied by its factor
+    (derived entries recomputed)."""
+    if not factors:
         return vectors.copy()
-    return np.array([dataclasses.replace(Parameters.from_vector(v), **changes).to_vector()
-                     for v in vectors])
+    out = []
+    for v in vectors:
+        p = Parameters.from_vector(v)
+        out.append(dataclasses.replace(p, **{k: f * getattr(p, k) for k, f in factors.items()})
+                   .to_vector())
+    return np.array(out)
 
 
 def settled_errors(cfg, draws, rows, plant: np.ndarray, model: np.ndarray | None):
@@ -86,17 +95,17 @@ def main() -> None:
         return
     print(f"\nthe {misses.size} misses, each term out of plant and model (max error after "
           f"{settings.after:g} s, mrad):")
-    for name, changes in TERMS.items():
-        plant = without(draws.params[misses], changes)
+    for name, factors in TERMS.items():
+        plant = scaled(draws.params[misses], factors)
         e = settled_errors(cfg, draws, misses, plant, plant)
         print(f"{name:28s} in band {(e < settings.band).sum():3d} / {misses.size}   "
               + " ".join(f"{1e3 * v:.0f}" for v in e), flush=True)
     nominal = cfg.params.to_vector()
     print("\nthe whole study, the term out of every plant and of the nominal model:")
-    for name, changes in (("no k_gm", {"k_gm": 0.0}),
-                          ("no k_gm, u_max 10 V", {"k_gm": 0.0, "u_max": 10.0})):
-        plant = without(draws.params, changes)
-        model = np.tile(without(nominal[None, :], changes)[0], (settings.runs, 1))
+    for name, factors in (("no k_gm", {"k_gm": 0.0}), ("k_gm / 4", {"k_gm": 0.25}),
+                          ("no k_gm, u_max x 4", {"k_gm": 0.0, "u_max": 4.0})):
+        plant = scaled(draws.params, factors)
+        model = np.tile(scaled(nominal[None, :], factors)[0], (settings.runs, 1))
         e = settled_errors(cfg, draws, every, plant, model)
         print(f"{name:28s} in band {100 * (e < settings.band).mean():5.1f} %", flush=True)
 
