@@ -93,3 +93,18 @@ def test_replace_validates_like_a_file():
         cfg.replace(colour="red")
     printed = cfg.replace(preset="paper-as-printed")
     assert printed.params.l_T1_sign == -1.0 and printed.controller.params == printed.params
+
+
+def test_numpy_numbers_in_a_dict_config_are_plain_numbers():
+    import numpy as np
+
+    from twinrotor.config import from_dict
+
+    plain = from_dict({"simulation": {"duration": 2.0, "dt": 0.001},
+                       "disturbance": {"torque_psi": 0.01},
+                       "controller": {"kind": "cascade", "kp_e": [10.5, 6.2]}})
+    numpy = from_dict({"simulation": {"duration": np.float64(2.0), "dt": np.float64(0.001)},
+                       "disturbance": {"torque_psi": np.float64(0.01)},
+                       "controller": {"kind": "cascade", "kp_e": np.array([10.5, 6.2])}})
+    assert numpy.duration == plain.duration and numpy.options == plain.options
+    assert numpy.controller == plain.controller and numpy.dt == plain.dt

@@ -340,10 +340,25 @@ def _table_error(table: str, cls: type, exc: msgspec.ValidationError, data: Any)
     return ConfigError(f"[{table}] {path.lstrip('.')} = {_lookup(data, path)!r}: {text}")
 
 
+def _plain(value: Any) -> Any:
+    """``value`` with NumPy scalars and arrays (as a Python user's dict may hold them)
+    turned into Python numbers and lists, which the declarations expect."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
 def validate_table(table: str, cls: type, data: Any) -> Any:
     """``data`` checked against the declaration ``cls``: keys, types, bounds, finiteness."""
     if not isinstance(data, dict):
         raise ConfigError(f"[{table}] must be a table, got {data!r}")
+    data = _plain(data)
     allowed = [f.name for f in keys_of(cls)]
     for key in data:
         if key not in allowed:

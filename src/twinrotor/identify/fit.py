@@ -144,15 +144,21 @@ def simulate_log(log: Log, pvecs: np.ndarray, x0s: np.ndarray, n_steps: int | No
     return replay(np.broadcast_to(u, (pvecs.shape[0], *u.shape)), pvecs, x0s, log, n)
 
 
-def replay(u: np.ndarray, pvecs: np.ndarray, x0s: np.ndarray, log: Log, n: int) -> np.ndarray:
+def replay(u: np.ndarray, pvecs: np.ndarray, x0s: np.ndarray, log: Log, n: int,
+           torques: np.ndarray | None = None) -> np.ndarray:
     """Records (runs, n + 1, N_SIGNALS) of run i replaying the voltages ``u[i]`` ((m, 2),
     m >= n + 1, zero-order hold on the log's grid) on plant ``pvecs[i]`` from ``x0s[i]``,
-    with the log's lock, substeps and no sensor model; NaN for a diverged run."""
+    with the log's lock, substeps and no sensor model; NaN for a diverged run.
+    ``torques``: constant disturbance torques [tau_psi, tau_phi] (N m), one pair for all
+    runs or one per run (runs, 2); none by default."""
     runs = pvecs.shape[0]
     gains = np.ascontiguousarray(np.swapaxes(u, 1, 2).reshape(runs, -1))
     opts = np.zeros((runs, L.N_OPTIONS))
     opts[:, L.OPT_SEED] = -1.0
     opts[:, L.OPT_LOCK] = LOCKS[log.lock]
+    if torques is not None:
+        tau = np.broadcast_to(np.asarray(torques, dtype=np.float64), (runs, 2))
+        opts[:, L.OPT_TAU_PSI], opts[:, L.OPT_TAU_PHI] = tau[:, 0], tau[:, 1]
     reference = PaperReference()  # read by no one: the program kind has no feedback
     ref = reference.to_vector()
     record = np.empty((runs, n + 1, L.N_SIGNALS))
