@@ -29,14 +29,17 @@ from twinrotor.simulation.batch import simulate_batch
 STUDY = Path(__file__).resolve().parents[1] / "configs" / "montecarlo-cascade-robust.toml"
 
 
-def settled_errors(cfg, draws, exact: bool = False, runs=slice(None)) -> np.ndarray:
+def settled_errors(cfg, draws, exact: bool = False, runs=slice(None),
+                   plant: np.ndarray | None = None,
+                   model: np.ndarray | None = None) -> np.ndarray:
     """Per run of ``draws[runs]``: the larger axis' max |e| after the settle time (rad),
-    inf for a run that did not finish, NaN where an axis has none. ``exact``: the
-    controller is given the plant's own parameters."""
-    params = draws.params[runs]
+    inf for a run that did not finish, NaN where an axis has none. ``plant``: parameter
+    vectors in place of the drawn ones; ``exact``: the controller is given the plant's own
+    parameters, else ``model`` (one vector per run; none: the config's model)."""
+    params = draws.params[runs] if plant is None else plant
     res = simulate_batch(cfg, params=params, initial_states=draws.initial_states[runs],
                          options=draws.options[runs],
-                         controller_params=params if exact else None)
+                         controller_params=params if exact else model)
     m = res.metrics
     e = np.maximum(m[:, L.METRICS.index("e_psi_max_settled")],
                    m[:, L.METRICS.index("e_phi_max_settled")])
@@ -49,8 +52,9 @@ def in_band(cfg, draws, band: float, exact: bool) -> np.ndarray:
     return settled_errors(cfg, draws, exact) < band
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def study_from_args(description: str):
+    """(config, settings, draws) of the study, with ``--runs`` and ``--uncertainty``."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--runs", type=int, default=1000)
     ap.add_argument("--uncertainty", type=float, default=None)
     args = ap.parse_args()
@@ -59,7 +63,11 @@ def main() -> None:
     if args.uncertainty is not None:
         overrides["uncertainty"] = args.uncertainty
     settings = resolve_settings(raw, **overrides)
-    draws = draw(cfg, settings)
+    return cfg, settings, draw(cfg, settings)
+
+
+def main() -> None:
+    cfg, settings, draws = study_from_args(__doc__.splitlines()[0])
     paper = dataclasses.replace(cfg, controller=CascadeController(params=cfg.params))
     rows = {}
     for name, c in (("cascade", paper), ("cascade-robust", cfg)):

@@ -24,20 +24,14 @@ without that term.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import time
-from pathlib import Path
 
 import numpy as np
 
-from twinrotor.montecarlo.engine import draw
-from twinrotor.montecarlo.settings import load_study, resolve_settings
+from exact_model_limit import settled_errors, study_from_args  # beside this file
 from twinrotor.parameters import Parameters
-from twinrotor.simulation import layout as L
-from twinrotor.simulation.batch import simulate_batch
 
-STUDY = Path(__file__).resolve().parents[1] / "configs" / "montecarlo-cascade-robust.toml"
 # (row name, factors on parameters): applied to the plant and to the controller's model
 TERMS = {
     "exact model": {},
@@ -63,31 +57,10 @@ def scaled(vectors: np.ndarray, factors: dict[str, float]) -> np.ndarray:
     return np.array(out)
 
 
-def settled_errors(cfg, draws, rows, plant: np.ndarray, model: np.ndarray | None):
-    """Max |e| of the larger axis after the settle time (rad) of ``draws[rows]`` with the
-    given plant and controller-model vectors; inf for a run that did not finish."""
-    res = simulate_batch(cfg, params=plant, initial_states=draws.initial_states[rows],
-                         options=draws.options[rows], controller_params=model)
-    m = res.metrics
-    e = np.maximum(m[:, L.METRICS.index("e_psi_max_settled")],
-                   m[:, L.METRICS.index("e_phi_max_settled")])
-    return np.where(res.ok, e, np.inf)
-
-
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=1000)
-    ap.add_argument("--uncertainty", type=float, default=None)
-    args = ap.parse_args()
-    cfg, raw = load_study(STUDY)
-    overrides = {"runs": args.runs}
-    if args.uncertainty is not None:
-        overrides["uncertainty"] = args.uncertainty
-    settings = resolve_settings(raw, **overrides)
-    draws = draw(cfg, settings)
-    every = np.arange(settings.runs)
+    cfg, settings, draws = study_from_args(__doc__.splitlines()[0])
     start = time.perf_counter()
-    shipped = settled_errors(cfg, draws, every, draws.params, None) < settings.band
+    shipped = settled_errors(cfg, draws) < settings.band
     misses = np.flatnonzero(~shipped)
     print(f"as shipped: {100 * shipped.mean():.1f} % in band, misses {misses.size} plants "
           f"({time.perf_counter() - start:.0f} s): {misses.tolist()}", flush=True)
@@ -97,7 +70,7 @@ def main() -> None:
           f"{settings.after:g} s, mrad):")
     for name, factors in TERMS.items():
         plant = scaled(draws.params[misses], factors)
-        e = settled_errors(cfg, draws, misses, plant, plant)
+        e = settled_errors(cfg, draws, exact=True, runs=misses, plant=plant)
         print(f"{name:28s} in band {(e < settings.band).sum():3d} / {misses.size}   "
               + " ".join(f"{1e3 * v:.0f}" for v in e), flush=True)
     nominal = cfg.params.to_vector()
@@ -106,7 +79,7 @@ def main() -> None:
                           ("no k_gm, u_max x 4", {"k_gm": 0.0, "u_max": 4.0})):
         plant = scaled(draws.params, factors)
         model = np.tile(scaled(nominal[None, :], factors)[0], (settings.runs, 1))
-        e = settled_errors(cfg, draws, every, plant, model)
+        e = settled_errors(cfg, draws, plant=plant, model=model)
         print(f"{name:28s} in band {100 * (e < settings.band).mean():5.1f} %", flush=True)
 
 

@@ -51,44 +51,71 @@ def law_record(cfg, draws, plant: int) -> np.ndarray:
     return res.record[0]
 
 
+class Planner:
+    """Voltages piecewise constant over SEGMENT for ``horizon`` s, as rows z = [u_m of each
+    segment, u_t of each segment], replayed on a parameter vector with constant offset
+    torques, and fitted to a reference by least squares on ``model``."""
+
+    def __init__(self, model: np.ndarray, dt: float, horizon: float, substeps: int = 1) -> None:
+        self.model = model
+        self.per = round(SEGMENT / dt)
+        self.segments = round(horizon / SEGMENT)
+        self.steps = self.per * self.segments
+        self.grid = types.SimpleNamespace(lock="none", dt=dt, substeps=substeps)
+        self.u_max = model[P.u_max]
+
+    def run(self, z: np.ndarray, x0: np.ndarray, params: np.ndarray, torques) -> np.ndarray:
+        """Records of the plans ``z`` (one per row) from ``x0`` on ``params``."""
+        m, n, s = z.shape[0], self.steps, self.segments
+        u = np.empty((m, n + 1, 2))
+        u[:, :n, 0] = np.repeat(z[:, :s], self.per, axis=1)
+        u[:, :n, 1] = np.repeat(z[:, s:], self.per, axis=1)
+        u[:, n] = u[:, n - 1]
+        return replay(u, np.repeat(params[None], m, 0), np.repeat(x0[None], m, 0), self.grid,
+                      n, torques=torques)
+
+    def errors(self, z: np.ndarray, x0: np.ndarray, ref: np.ndarray, torques) -> np.ndarray:
+        """Both angle errors every EVERY periods on the model, one row per plan."""
+        e = self.run(z, x0, self.model, torques)[:, ::EVERY, 1:3] - ref[::EVERY]
+        return np.nan_to_num(e.reshape(z.shape[0], -1), nan=10.0)  # diverged: large residual
+
+    def solve(self, z0: np.ndarray, x0: np.ndarray, ref: np.ndarray, torques,
+              max_nfev: int) -> np.ndarray:
+        """The least-squares plan from ``z0`` (forward-difference Jacobian, ±u_max)."""
+        def jacobian(z: np.ndarray) -> np.ndarray:
+            h = 1e-4
+            trial = np.repeat(z[None], z.size + 1, 0)
+            trial[1:] += h * np.eye(z.size)
+            e = self.errors(trial, x0, ref, torques)
+            return ((e[1:] - e[0]) / h).T
+
+        return least_squares(lambda z: self.errors(z[None], x0, ref, torques)[0], z0,
+                             jac=jacobian, bounds=(-self.u_max, self.u_max),
+                             max_nfev=max_nfev).x
+
+
+def worst_period(rec: np.ndarray, after: float) -> int:
+    """The period of the largest |e| (either axis) at or after ``after`` s in ``rec``."""
+    late = np.flatnonzero(rec[:, 0] >= after)
+    return int(late[np.argmax(np.abs(rec[late, 1:3] - rec[late, 7:9]).max(1))])
+
+
 def optimise(cfg, params: np.ndarray, rec: np.ndarray, k0: int, k1: int, after: float,
              max_nfev: int):
     """(law's max |e|, optimum's max |e|) over the periods k0..k1 at or after ``after``
     (rad); the least squares weigh the whole window."""
-    n = k1 - k0
     per = round(SEGMENT / cfg.dt)
-    nseg = n // per
-    n = nseg * per
+    planner = Planner(params, cfg.dt, (k1 - k0) // per * SEGMENT, cfg.substeps)
+    n = planner.steps
     x0 = rec[k0, 1:7].copy()
     ref = rec[k0:k0 + n + 1, 7:9]
-    grid = types.SimpleNamespace(lock="none", dt=cfg.dt, substeps=cfg.substeps)
-    u_max = params[P.u_max]
-
-    def errors(z: np.ndarray) -> np.ndarray:
-        m = z.shape[0]
-        u = np.empty((m, n + 1, 2))
-        u[:, :n, 0] = np.repeat(z[:, :nseg], per, axis=1)
-        u[:, :n, 1] = np.repeat(z[:, nseg:], per, axis=1)
-        u[:, n] = u[:, n - 1]
-        out = replay(u, np.repeat(params[None], m, 0), np.repeat(x0[None], m, 0), grid, n)
-        e = out[:, ::EVERY, 1:3] - ref[::EVERY]
-        return np.nan_to_num(e.reshape(m, -1), nan=10.0)  # a diverged trial: large residual
-
-    def jacobian(z: np.ndarray) -> np.ndarray:
-        h = 1e-4
-        trial = np.repeat(z[None], z.size + 1, 0)
-        trial[1:] += h * np.eye(z.size)
-        e = errors(trial)
-        return ((e[1:] - e[0]) / h).T
-
     start = rec[k0:k0 + n:per, 13:15]  # the law's voltages, one per segment
-    z0 = np.clip(np.concatenate([start[:, 0], start[:, 1]]), -u_max, u_max)
-    sol = least_squares(lambda z: errors(z[None])[0], z0, jac=jacobian,
-                        bounds=(-u_max, u_max), max_nfev=max_nfev)
+    z0 = np.clip(np.concatenate([start[:, 0], start[:, 1]]), -planner.u_max, planner.u_max)
+    best_plan = planner.solve(z0, x0, ref, None, max_nfev)
     judged = rec[k0:k0 + n + 1, 0] >= after - 1e-9
     law = np.abs(rec[k0:k0 + n + 1, 1:3] - ref)[judged].max()
-    best = np.abs(errors(sol.x[None])[0].reshape(-1, 2))[judged[::EVERY]].max()
-    return law, best
+    e = planner.errors(best_plan[None], x0, ref, None)[0].reshape(-1, 2)
+    return law, np.abs(e)[judged[::EVERY]].max()
 
 
 def main() -> None:
@@ -107,9 +134,7 @@ def main() -> None:
         t_start = time.perf_counter()
         rec = law_record(cfg, draws, plant)
         t = rec[:, 0]
-        late = t >= settings.after
-        worst = np.flatnonzero(late)[np.argmax(np.abs(rec[late, 1:3] - rec[late, 7:9]).max(1))]
-        k1 = min(len(t) - 1, worst + round(2.0 / cfg.dt))
+        k1 = min(len(t) - 1, worst_period(rec, settings.after) + round(2.0 / cfg.dt))
         k0 = max(0, k1 - round(args.window / cfg.dt))
         law, best = optimise(cfg, draws.params[plant], rec, k0, k1, settings.after,
                              args.max_nfev)

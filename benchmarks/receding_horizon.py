@@ -25,14 +25,10 @@ from __future__ import annotations
 import argparse
 import math
 import time
-import types
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from optimal_voltages import EVERY, SEGMENT, STUDY, law_record  # beside this file
-from twinrotor.identify.fit import replay
-from twinrotor.model import layout as P
+from optimal_voltages import STUDY, Planner, law_record, worst_period  # beside this file
 from twinrotor.model.mechanical import mass_matrix
 from twinrotor.montecarlo.engine import draw
 from twinrotor.montecarlo.settings import load_study, resolve_settings
@@ -40,44 +36,6 @@ from twinrotor.montecarlo.settings import load_study, resolve_settings
 SETTLE = 6.0  # s given to the offset estimates before the judged part of a window
 JUDGED = 7.0  # s judged
 OFFSET_GAIN = 0.5  # share of the mispredicted torque taken into the offsets per interval
-
-
-class Planner:
-    """Optimal voltages over the horizon, on a model vector with constant offset torques."""
-
-    def __init__(self, model: np.ndarray, dt: float, horizon: float) -> None:
-        self.model, self.dt = model, dt
-        self.per = round(SEGMENT / dt)
-        self.segments = round(horizon / SEGMENT)
-        self.steps = self.per * self.segments
-        self.grid = types.SimpleNamespace(lock="none", dt=dt, substeps=1)
-        self.u_max = model[P.u_max]
-
-    def run(self, z: np.ndarray, x0: np.ndarray, params: np.ndarray, torques) -> np.ndarray:
-        """Records of the plans ``z`` (rows: [u_m segments, u_t segments]) from ``x0``."""
-        m, n, s = z.shape[0], self.steps, self.segments
-        u = np.empty((m, n + 1, 2))
-        u[:, :n, 0] = np.repeat(z[:, :s], self.per, axis=1)
-        u[:, :n, 1] = np.repeat(z[:, s:], self.per, axis=1)
-        u[:, n] = u[:, n - 1]
-        return replay(u, np.repeat(params[None], m, 0), np.repeat(x0[None], m, 0), self.grid,
-                      n, torques=torques)
-
-    def solve(self, z0: np.ndarray, x0: np.ndarray, ref: np.ndarray, torques) -> np.ndarray:
-        def errors(z: np.ndarray) -> np.ndarray:
-            rec = self.run(z, x0, self.model, torques)
-            e = rec[:, ::EVERY, 1:3] - ref[::EVERY]
-            return np.nan_to_num(e.reshape(z.shape[0], -1), nan=10.0)
-
-        def jacobian(z: np.ndarray) -> np.ndarray:
-            h = 1e-4
-            trial = np.repeat(z[None], z.size + 1, 0)
-            trial[1:] += h * np.eye(z.size)
-            e = errors(trial)
-            return ((e[1:] - e[0]) / h).T
-
-        return least_squares(lambda z: errors(z[None])[0], z0, jac=jacobian,
-                             bounds=(-self.u_max, self.u_max), max_nfev=15).x
 
 
 def receding(plant_params: np.ndarray, model: np.ndarray, rec: np.ndarray, k0: int, k1: int,
@@ -100,7 +58,7 @@ def receding(plant_params: np.ndarray, model: np.ndarray, rec: np.ndarray, k0: i
             tau += OFFSET_GAIN * np.array([m11 * dv[0] + m12 * dv[1],
                                            m12 * dv[0] + m22 * dv[1]]) / replan
         ref = rec[k:k + planner.steps + 1, 7:9]
-        z = planner.solve(z, x, ref, tau)
+        z = planner.solve(z, x, ref, tau, max_nfev=15)
         predicted = planner.run(z[None], x, model, tau)[0, n_apply, 3:5].copy()
         applied = planner.run(z[None], x, plant_params, None)[0, :n_apply + 1]
         out.append(np.abs(applied[:, 1:3] - ref[:n_apply + 1]).max())
@@ -127,9 +85,8 @@ def main() -> None:
         start = time.perf_counter()
         rec = law_record(cfg, draws, plant)
         t = rec[:, 0]
-        late = t >= settings.after
-        worst = np.flatnonzero(late)[np.argmax(np.abs(rec[late, 1:3] - rec[late, 7:9]).max(1))]
-        k1 = min(len(t) - 1 - round(args.horizon / cfg.dt), worst + round(2.0 / cfg.dt))
+        k1 = min(len(t) - 1 - round(args.horizon / cfg.dt),
+                 worst_period(rec, settings.after) + round(2.0 / cfg.dt))
         k0 = max(0, k1 - round((SETTLE + JUDGED) / cfg.dt))
         params = draws.params[plant]
         e = receding(params, params if args.exact else nominal, rec, k0, k1, cfg.dt,
