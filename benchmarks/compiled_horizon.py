@@ -1,0 +1,289 @@
+"""A compiled receding-horizon controller on cascade-robust's misses, over the whole run.
+
+Run: ``python benchmarks/compiled_horizon.py [--plants weak] [--horizon 3]`` (``weak``:
+the 19 weak-gravity misses of ``configs/montecarlo-cascade-robust.toml``; ``misses``: all
+26; ``controls``: ten plants the shipped law holds; or indices such as ``109,603``). One to
+three minutes a plant on the two shared cores.
+
+Not a controller of the package: the next step after ``receding_horizon.py``, whose
+Python prototype was judged on 7 s windows only and needed about 10 s of computing per
+second of run. Here the whole loop is compiled (numba) and judged as the study judges:
+the largest error of either angle from 20 s to the run's end (60 s).
+
+For each plant of the ±10 % study (same seed, same draws) the shipped cascade-robust runs
+the plant until ``--switch`` s (15: the initial transient is the law's). From there, every
+``--segment`` s (50 ms) the controller:
+
+1. optimises both voltages over the next ``--horizon`` s, piecewise constant over
+   ``--segment`` s and within ±u_max, on the **nominal** model (RK4 at ``--step`` s, 5 ms)
+   plus four constant acceleration offsets (pitch, yaw, main rotor, tail rotor). The cost
+   is the sum of squares of both angle errors every ``--every`` model steps (20 ms) and of
+   ``--smooth`` × each voltage change between segments (the first against the voltage
+   applied last). Solver: Levenberg-Marquardt with a forward-difference Jacobian (a
+   segment's column re-simulates from that segment's start only), the step clipped to
+   ±u_max, at most ``--iterations`` steps, warm-started from the previous plan shifted;
+2. applies the first segment's voltages to the plant (its own parameters, RK4 at 1 ms,
+   with the stops), as a zero-order hold;
+3. moves the offsets by ``--offset-gain`` × the acceleration that explains the velocities
+   the model mispredicted over that segment: a <- a + g (v - v_predicted) / segment.
+
+The reference is the study's multisine, known ahead (``--taylor``: extrapolated over the
+horizon from q*, dq*, ddq* of the present sample, which is all a law of the controller
+contract receives). ``--exact`` plans on the plant's own parameters instead.
+
+Printed per plant: the law's max error after 20 s given the plant's own parameters
+(``optimal_voltages.law_record``; with the nominal model it is larger, see
+``cascade_robust_variants.py --plants misses base``), the controller's, when it occurred,
+and the computing time per second of run (the compiled loop alone; the first plant's
+includes compilation, so the median at the end leaves it out).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from numba import njit
+
+from optimal_voltages import MISSES, STUDY, law_record  # beside this file
+from twinrotor.model import layout as P
+from twinrotor.model.plant import _rhs, rk4_step
+from twinrotor.montecarlo.engine import draw
+from twinrotor.montecarlo.settings import load_study, resolve_settings
+from twinrotor.references import reference_kernel
+
+VOLTAGE_LIMITED = (93, 122, 131, 371, 685, 761, 779)  # docs/controllers.md, "The 26, sorted"
+WEAK = tuple(i for i in MISSES if i not in VOLTAGE_LIMITED)
+CONTROLS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10)  # in the band under the shipped law
+AFTER = 20.0  # s, the study's settle time
+
+
+@njit(cache=True)
+def model_step(x, u_m, u_t, p, acc, h):
+    """One RK4 step of h on the model (Eq. 45, no stops) plus the acceleration offsets
+    ``acc`` = [pitch, yaw, main rotor, tail rotor] added to dx/dt's last four rows."""
+    k = np.empty((4, 6))
+    y = np.empty(6)
+    for s in range(4):
+        f = h if s == 3 else 0.5 * h
+        for i in range(6):
+            y[i] = x[i] if s == 0 else x[i] + f * k[s - 1, i]
+        d = _rhs(y[0], y[1], y[2], y[3], y[4], y[5], u_m, u_t, p, 0.0, 0.0, 0)
+        for i in range(6):
+            k[s, i] = d[i] + (acc[i - 2] if i >= 2 else 0.0)
+    for i in range(6):
+        x[i] += h / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
+
+
+@njit(cache=True)
+def rollout(x_start, j0, z, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride, r,
+            boundaries, store):
+    """The plan z = [u_m per segment, u_t per segment] from segment j0 (state x_start):
+    angle errors every ``every`` steps into r (from j0's first sample on); with ``store``,
+    the state at each segment's start into ``boundaries``."""
+    x = x_start.copy()
+    for j in range(j0, n_seg):
+        if store:
+            boundaries[j, :] = x
+        for step in range(seg_steps):
+            model_step(x, z[j], z[n_seg + j], p, acc, h)
+            i = j * seg_steps + step + 1
+            if i % every == 0:
+                s = i // every - 1
+                k = k_ref + i * stride
+                e_psi = x[0] - ref[k, 0]
+                e_phi = x[1] - ref[k, 1]
+                if not (abs(e_psi) < 10.0 and abs(e_phi) < 10.0):  # diverged (or NaN)
+                    e_psi = e_phi = 10.0
+                r[2 * s] = e_psi
+                r[2 * s + 1] = e_phi
+    if store:
+        boundaries[n_seg, :] = x
+
+
+@njit(cache=True)
+def smoothness(z, n_seg, u_last, weight, r, offset):
+    """Rows weight (u_j - u_{j-1}) of both voltages (u_{-1}: the voltage applied last)."""
+    for a in range(2):
+        for j in range(n_seg):
+            prev = u_last[a] if j == 0 else z[a * n_seg + j - 1]
+            r[offset + a * n_seg + j] = weight * (z[a * n_seg + j] - prev)
+
+
+@njit(cache=True)
+def plan(z, x0, acc, ref, k_ref, stride, u_last, p, n_seg, seg_steps, every, h, weight,
+         iterations, u_max, boundaries):
+    """Levenberg-Marquardt on z in place (clipped to ±u_max); returns the final cost."""
+    n_samples = n_seg * seg_steps // every
+    n_rows, n_vars = 2 * n_samples + 2 * n_seg, 2 * n_seg
+    r = np.empty(n_rows)
+    rollout(x0, 0, z, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride, r,
+            boundaries, True)
+    smoothness(z, n_seg, u_last, weight, r, 2 * n_samples)
+    cost = (r * r).sum()
+    jac = np.zeros((n_rows, n_vars))
+    r_trial = np.empty(n_rows)
+    trial_boundaries = np.empty_like(boundaries)
+    damping, eps = 1e-6, 1e-4
+    for _ in range(iterations):
+        jac[:, :] = 0.0
+        for v in range(n_vars):
+            j = v % n_seg
+            z_trial = z.copy()
+            z_trial[v] += eps
+            r_trial[:] = r
+            rollout(boundaries[j], j, z_trial, n_seg, seg_steps, every, h, p, acc, ref,
+                    k_ref, stride, r_trial, trial_boundaries, False)
+            for q in range(2 * (j * seg_steps // every), 2 * n_samples):
+                jac[q, v] = (r_trial[q] - r[q]) / eps
+        for a in range(2):
+            for j in range(n_seg):
+                jac[2 * n_samples + a * n_seg + j, a * n_seg + j] = weight
+                if j > 0:
+                    jac[2 * n_samples + a * n_seg + j, a * n_seg + j - 1] = -weight
+        normal = jac.T @ jac
+        gradient = jac.T @ r
+        scale = 0.0
+        for i in range(n_vars):
+            scale = max(scale, normal[i, i])
+        accepted = False
+        for _ in range(8):
+            damped = normal.copy()
+            for i in range(n_vars):
+                damped[i, i] += damping * scale + 1e-12
+            z_new = np.minimum(np.maximum(z + np.linalg.solve(damped, -gradient), -u_max),
+                               u_max)
+            r_new = np.empty(n_rows)
+            rollout(x0, 0, z_new, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride,
+                    r_new, trial_boundaries, True)
+            smoothness(z_new, n_seg, u_last, weight, r_new, 2 * n_samples)
+            cost_new = (r_new * r_new).sum()
+            if cost_new < cost:
+                z[:] = z_new
+                r[:] = r_new
+                boundaries[:, :] = trial_boundaries
+                cost = cost_new
+                damping = max(damping / 4.0, 1e-9)
+                accepted = True
+                break
+            damping *= 8.0
+        if not accepted:
+            break
+    return cost
+
+
+@njit(cache=True)
+def taylor_reference(ref, dref, k, n, dt):
+    """q* + dq* t + ddq* t^2 / 2 from sample k, for n samples of dt."""
+    out = np.empty((n, 2))
+    for i in range(n):
+        t = i * dt
+        for a in range(2):
+            out[i, a] = ref[k, a] + dref[k, a] * t + 0.5 * dref[k, 2 + a] * t * t
+    return out
+
+
+@njit(cache=True)
+def closed_loop(x, plant, model, ref, dref, k0, k1, dt, n_seg, seg_steps, every, h, weight,
+                iterations, gain, z, taylor):
+    """The plant from period k0 to k1 under the receding horizon; the errors of each
+    period (k1 - k0, 2)."""
+    stride = int(round(h / dt))  # noqa: RUF046 (an int in numba too)
+    periods = seg_steps * stride  # plant periods per segment
+    u_max = model[P.u_max]
+    acc = np.zeros(4)
+    boundaries = np.empty((n_seg + 1, 6))
+    u_last = np.array([z[0], z[n_seg]])
+    work = np.empty((4, 6))
+    errors = np.zeros((k1 - k0, 2))
+    predicted = np.empty(6)
+    k = k0
+    while k + periods <= k1:
+        if k > k0:
+            for i in range(4):
+                acc[i] += gain * (x[2 + i] - predicted[2 + i]) / (periods * dt)
+        if taylor:
+            local = taylor_reference(ref, dref, k, n_seg * periods + 1, dt)
+            plan(z, x, acc, local, 0, stride, u_last, model, n_seg, seg_steps, every, h,
+                 weight, iterations, u_max, boundaries)
+        else:
+            plan(z, x, acc, ref, k, stride, u_last, model, n_seg, seg_steps, every, h,
+                 weight, iterations, u_max, boundaries)
+        predicted[:] = boundaries[1]
+        u_m, u_t = z[0], z[n_seg]
+        for _ in range(periods):
+            errors[k - k0, 0] = x[0] - ref[k, 0]
+            errors[k - k0, 1] = x[1] - ref[k, 1]
+            rk4_step(x, u_m, u_t, plant, 0.0, 0.0, dt, work, 0)
+            k += 1
+        u_last[0], u_last[1] = u_m, u_t
+        z[:n_seg - 1] = z[1:n_seg].copy()
+        z[n_seg:2 * n_seg - 1] = z[n_seg + 1:].copy()
+    return errors
+
+
+def reference_table(cfg, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The study's reference (q*, and dq*, ddq*) at n periods from t = 0."""
+    vector, out = cfg.reference.to_vector(), np.empty(6)
+    ref, dref = np.empty((n, 2)), np.empty((n, 4))
+    for i in range(n):
+        reference_kernel(cfg.reference.kind, i * cfg.dt, vector, out)
+        ref[i], dref[i] = out[:2], out[2:]
+    return ref, dref
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--plants", default="weak",
+                    help="weak, misses, controls, or comma-separated plant indices")
+    ap.add_argument("--switch", type=float, default=15.0, help="s, the law runs until then")
+    ap.add_argument("--horizon", type=float, default=3.0, help="s")
+    ap.add_argument("--segment", type=float, default=0.05, help="s, also the replanning period")
+    ap.add_argument("--step", type=float, default=0.005, help="s, the model's RK4 step")
+    ap.add_argument("--every", type=int, default=4, help="model steps between error samples")
+    ap.add_argument("--smooth", type=float, default=0.03, help="rad/V, weight of voltage changes")
+    ap.add_argument("--iterations", type=int, default=3)
+    ap.add_argument("--offset-gain", type=float, default=0.2)
+    ap.add_argument("--exact", action="store_true", help="plan on the plant's own parameters")
+    ap.add_argument("--taylor", action="store_true",
+                    help="extrapolate the reference from the present sample")
+    args = ap.parse_args()
+    named = {"weak": WEAK, "misses": MISSES, "controls": CONTROLS}
+    plants = named.get(args.plants) or tuple(int(i) for i in args.plants.split(","))
+    cfg, raw = load_study(STUDY)
+    settings = resolve_settings(raw, runs=1000)
+    draws = draw(cfg, settings)
+    nominal = cfg.params.to_vector()
+    seg_steps = round(args.segment / args.step)
+    n_seg = round(args.horizon / args.segment)
+    held, per_second = 0, []
+    for plant in plants:
+        rec = law_record(cfg, draws, plant)
+        n = rec.shape[0]
+        ref, dref = reference_table(cfg, n + round(args.horizon / cfg.dt) + 10)
+        k0, k_after = round(args.switch / cfg.dt), round(AFTER / cfg.dt)
+        z = np.concatenate([np.full(n_seg, rec[k0, 13]), np.full(n_seg, rec[k0, 14])])
+        params = draws.params[plant]
+        start = time.perf_counter()
+        errors = closed_loop(rec[k0, 1:7].copy(), params, params if args.exact else nominal,
+                             ref, dref, k0, n - 1, cfg.dt, n_seg, seg_steps, args.every,
+                             args.step, args.smooth, args.iterations, args.offset_gain, z,
+                             args.taylor)
+        rate = (time.perf_counter() - start) / ((n - 1 - k0) * cfg.dt)
+        if plant != plants[0] or len(plants) == 1:  # the first call compiles
+            per_second.append(rate)
+        late = np.abs(errors[k_after - k0:])
+        worst = late.max()
+        held += worst < settings.band
+        law = np.abs(rec[k_after:, 1:3] - rec[k_after:, 7:9]).max()
+        when = AFTER + np.argmax(late.max(1)) * cfg.dt
+        print(f"plant {plant:4d}  law (exact model) {1e3 * law:6.1f} mrad  receding horizon "
+              f"({'exact' if args.exact else 'nominal'} model) {1e3 * worst:6.2f} mrad at "
+              f"t = {when:4.1f} s  ({rate:.2f} s of computing per s of run)", flush=True)
+    print(f"{held} of {len(plants)} within {settings.band} rad after {AFTER:g} s; computing "
+          f"{np.median(per_second):.2f} s per second of run (median of {len(per_second)})")
+
+
+if __name__ == "__main__":
+    main()
