@@ -2,8 +2,8 @@
 
 Run: ``python benchmarks/compiled_horizon.py [--plants weak] [--horizon 3]`` (``weak``:
 the 19 weak-gravity misses of ``configs/montecarlo-cascade-robust.toml``; ``misses``: all
-26; ``controls``: ten plants the shipped law holds; or indices such as ``109,603``). One to
-three minutes a plant on the two shared cores.
+26; ``controls``: the first ten plants, which the shipped law holds; or indices such as
+``109,603``). One to three minutes a plant on the two shared cores.
 
 Not a controller of the package: the next step after ``receding_horizon.py``, whose
 Python prototype was judged on 7 s windows only and needed about 10 s of computing per
@@ -55,7 +55,7 @@ from twinrotor.references import reference_kernel
 
 VOLTAGE_LIMITED = (93, 122, 131, 371, 685, 761, 779)  # docs/controllers.md, "The 26, sorted"
 WEAK = tuple(i for i in MISSES if i not in VOLTAGE_LIMITED)
-CONTROLS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10)  # in the band under the shipped law
+CONTROLS = tuple(range(10))  # the first ten plants: none is a miss of the shipped law
 AFTER = 20.0  # s, the study's settle time
 
 
