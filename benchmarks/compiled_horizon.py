@@ -46,12 +46,9 @@ import time
 import numpy as np
 from numba import njit
 
-from optimal_voltages import MISSES, STUDY, law_record  # beside this file
+from optimal_voltages import MISSES, law_record, study  # beside this file
 from twinrotor.model import layout as P
 from twinrotor.model.plant import _rhs, rk4_step
-from twinrotor.montecarlo.engine import draw
-from twinrotor.montecarlo.settings import load_study, resolve_settings
-from twinrotor.references import reference_kernel
 
 VOLTAGE_LIMITED = (93, 122, 131, 371, 685, 761, 779)  # docs/controllers.md, "The 26, sorted"
 WEAK = tuple(i for i in MISSES if i not in VOLTAGE_LIMITED)
@@ -223,16 +220,6 @@ def closed_loop(x, plant, model, ref, dref, k0, k1, dt, n_seg, seg_steps, every,
     return errors
 
 
-def reference_table(cfg, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The study's reference (q*, and dq*, ddq*) at n periods from t = 0."""
-    vector, out = cfg.reference.to_vector(), np.empty(6)
-    ref, dref = np.empty((n, 2)), np.empty((n, 4))
-    for i in range(n):
-        reference_kernel(cfg.reference.kind, i * cfg.dt, vector, out)
-        ref[i], dref[i] = out[:2], out[2:]
-    return ref, dref
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", default="weak",
@@ -251,18 +238,19 @@ def main() -> None:
     args = ap.parse_args()
     named = {"weak": WEAK, "misses": MISSES, "controls": CONTROLS}
     plants = named.get(args.plants) or tuple(int(i) for i in args.plants.split(","))
-    cfg, raw = load_study(STUDY)
-    settings = resolve_settings(raw, runs=1000)
-    draws = draw(cfg, settings)
+    cfg, settings, draws = study()
     nominal = cfg.params.to_vector()
     seg_steps = round(args.segment / args.step)
     n_seg = round(args.horizon / args.segment)
     held, per_second = 0, []
+    n = cfg.n_steps + 1  # the record's periods
+    # the reference past the run's end too, for the horizon's tail
+    table = cfg.reference.evaluate(np.arange(n + round(args.horizon / cfg.dt) + 10) * cfg.dt)
+    ref, dref = table[:, :2].copy(), table[:, 2:].copy()
+    k0, k_after = round(args.switch / cfg.dt), round(AFTER / cfg.dt)
     for plant in plants:
         rec = law_record(cfg, draws, plant)
-        n = rec.shape[0]
-        ref, dref = reference_table(cfg, n + round(args.horizon / cfg.dt) + 10)
-        k0, k_after = round(args.switch / cfg.dt), round(AFTER / cfg.dt)
+        assert rec.shape[0] == n, (rec.shape, n)
         z = np.concatenate([np.full(n_seg, rec[k0, 13]), np.full(n_seg, rec[k0, 14])])
         params = draws.params[plant]
         start = time.perf_counter()

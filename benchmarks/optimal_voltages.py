@@ -41,6 +41,13 @@ SEGMENT = 0.05  # s, one voltage value per segment
 EVERY = 10  # compare the angles every EVERY controller periods
 
 
+def study():
+    """(config, settings, draws) of the 1000-plant study: the same seed, the same plants."""
+    cfg, raw = load_study(STUDY)
+    settings = resolve_settings(raw, runs=1000)
+    return cfg, settings, draw(cfg, settings)
+
+
 def law_record(cfg, draws, plant: int) -> np.ndarray:
     """The shipped law's record (every period) of ``plant``, given its own parameters."""
     rows = [plant, plant]  # a batch of one run would compile another signature
@@ -126,9 +133,7 @@ def main() -> None:
     ap.add_argument("--max-nfev", type=int, default=60)
     args = ap.parse_args()
     plants = MISSES if args.plants == "misses" else [int(i) for i in args.plants.split(",")]
-    cfg, raw = load_study(STUDY)
-    settings = resolve_settings(raw, runs=1000)
-    draws = draw(cfg, settings)
+    cfg, settings, draws = study()
     held = 0
     for plant in plants:
         t_start = time.perf_counter()

@@ -28,10 +28,8 @@ import time
 
 import numpy as np
 
-from optimal_voltages import STUDY, Planner, law_record, worst_period  # beside this file
+from optimal_voltages import Planner, law_record, study, worst_period  # beside this file
 from twinrotor.model.mechanical import mass_matrix
-from twinrotor.montecarlo.engine import draw
-from twinrotor.montecarlo.settings import load_study, resolve_settings
 
 SETTLE = 6.0  # s given to the offset estimates before the judged part of a window
 JUDGED = 7.0  # s judged
@@ -77,9 +75,7 @@ def main() -> None:
     ap.add_argument("--replan", type=float, default=0.1, help="s")
     ap.add_argument("--exact", action="store_true", help="plan on the plant's own parameters")
     args = ap.parse_args()
-    cfg, raw = load_study(STUDY)
-    settings = resolve_settings(raw, runs=1000)
-    draws = draw(cfg, settings)
+    cfg, settings, draws = study()
     nominal = cfg.params.to_vector()
     for plant in (int(i) for i in args.plants.split(",")):
         start = time.perf_counter()
