@@ -49,7 +49,8 @@ def main() -> None:
     with STUDY.open("rb") as fh:
         study = tomllib.load(fh)
     for spec in args.variants:
-        data = dict(study, controller={**study["controller"], **variant(spec)})
+        # the law of items 1-7: the predictive stage off unless a variant sets it
+        data = dict(study, controller={**study["controller"], "horizon": 0.0, **variant(spec)})
         if args.plants:
             plants = MISSES if args.plants == "misses" else [int(i) for i in
                                                              args.plants.split(",")]

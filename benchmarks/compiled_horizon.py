@@ -5,10 +5,13 @@ the 19 weak-gravity misses of ``configs/montecarlo-cascade-robust.toml``; ``miss
 26; ``controls``: the first ten plants, which the shipped law holds; or indices such as
 ``109,603``). One to three minutes a plant on the two shared cores.
 
-Not a controller of the package: the next step after ``receding_horizon.py``, whose
-Python prototype was judged on 7 s windows only and needed about 10 s of computing per
-second of run. Here the whole loop is compiled (numba) and judged as the study judges:
-the largest error of either angle from 20 s to the run's end (60 s).
+The next step after ``receding_horizon.py``, whose Python prototype was judged on 7 s
+windows only and needed about 10 s of computing per second of run: the whole loop
+compiled (numba), judged as the study judges (the largest error of either angle from 20 s
+to the run's end, 60 s), and its planner (``twinrotor.control.horizon``) since became
+cascade-robust's predictive stage (item 8 of ``control/cascade_robust.py``). Unlike that
+stage, this benchmark hands over at a fixed time from the law *given the plant's own
+parameters*, with zero initial offsets, and can plan on the true future reference.
 
 For each plant of the ±10 % study (same seed, same draws) the shipped cascade-robust runs
 the plant until ``--switch`` s (15: the initial transient is the law's). From there, every
@@ -47,138 +50,14 @@ import numpy as np
 from numba import njit
 
 from optimal_voltages import MISSES, law_record, study  # beside this file
+from twinrotor.control.horizon import plan, taylor_reference
 from twinrotor.model import layout as P
-from twinrotor.model.plant import _rhs, rk4_step
+from twinrotor.model.plant import rk4_step
 
 VOLTAGE_LIMITED = (93, 122, 131, 371, 685, 761, 779)  # docs/controllers.md, "The 26, sorted"
 WEAK = tuple(i for i in MISSES if i not in VOLTAGE_LIMITED)
 CONTROLS = tuple(range(10))  # the first ten plants: none is a miss of the shipped law
 AFTER = 20.0  # s, the study's settle time
-
-
-@njit(cache=True)
-def model_step(x, u_m, u_t, p, acc, h):
-    """One RK4 step of h on the model (Eq. 45, no stops) plus the acceleration offsets
-    ``acc`` = [pitch, yaw, main rotor, tail rotor] added to dx/dt's last four rows."""
-    k = np.empty((4, 6))
-    y = np.empty(6)
-    for s in range(4):
-        f = h if s == 3 else 0.5 * h
-        for i in range(6):
-            y[i] = x[i] if s == 0 else x[i] + f * k[s - 1, i]
-        d = _rhs(y[0], y[1], y[2], y[3], y[4], y[5], u_m, u_t, p, 0.0, 0.0, 0)
-        for i in range(6):
-            k[s, i] = d[i] + (acc[i - 2] if i >= 2 else 0.0)
-    for i in range(6):
-        x[i] += h / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
-
-
-@njit(cache=True)
-def rollout(x_start, j0, z, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride, r,
-            boundaries, store):
-    """The plan z = [u_m per segment, u_t per segment] from segment j0 (state x_start):
-    angle errors every ``every`` steps into r (from j0's first sample on); with ``store``,
-    the state at each segment's start into ``boundaries``."""
-    x = x_start.copy()
-    for j in range(j0, n_seg):
-        if store:
-            boundaries[j, :] = x
-        for step in range(seg_steps):
-            model_step(x, z[j], z[n_seg + j], p, acc, h)
-            i = j * seg_steps + step + 1
-            if i % every == 0:
-                s = i // every - 1
-                k = k_ref + i * stride
-                e_psi = x[0] - ref[k, 0]
-                e_phi = x[1] - ref[k, 1]
-                if not (abs(e_psi) < 10.0 and abs(e_phi) < 10.0):  # diverged (or NaN)
-                    e_psi = e_phi = 10.0
-                r[2 * s] = e_psi
-                r[2 * s + 1] = e_phi
-    if store:
-        boundaries[n_seg, :] = x
-
-
-@njit(cache=True)
-def smoothness(z, n_seg, u_last, weight, r, offset):
-    """Rows weight (u_j - u_{j-1}) of both voltages (u_{-1}: the voltage applied last)."""
-    for a in range(2):
-        for j in range(n_seg):
-            prev = u_last[a] if j == 0 else z[a * n_seg + j - 1]
-            r[offset + a * n_seg + j] = weight * (z[a * n_seg + j] - prev)
-
-
-@njit(cache=True)
-def plan(z, x0, acc, ref, k_ref, stride, u_last, p, n_seg, seg_steps, every, h, weight,
-         iterations, u_max, boundaries):
-    """Levenberg-Marquardt on z in place (clipped to ±u_max); returns the final cost."""
-    n_samples = n_seg * seg_steps // every
-    n_rows, n_vars = 2 * n_samples + 2 * n_seg, 2 * n_seg
-    r = np.empty(n_rows)
-    rollout(x0, 0, z, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride, r,
-            boundaries, True)
-    smoothness(z, n_seg, u_last, weight, r, 2 * n_samples)
-    cost = (r * r).sum()
-    jac = np.zeros((n_rows, n_vars))
-    r_trial = np.empty(n_rows)
-    trial_boundaries = np.empty_like(boundaries)
-    damping, eps = 1e-6, 1e-4
-    for _ in range(iterations):
-        jac[:, :] = 0.0
-        for v in range(n_vars):
-            j = v % n_seg
-            z_trial = z.copy()
-            z_trial[v] += eps
-            r_trial[:] = r
-            rollout(boundaries[j], j, z_trial, n_seg, seg_steps, every, h, p, acc, ref,
-                    k_ref, stride, r_trial, trial_boundaries, False)
-            for q in range(2 * (j * seg_steps // every), 2 * n_samples):
-                jac[q, v] = (r_trial[q] - r[q]) / eps
-        for a in range(2):
-            for j in range(n_seg):
-                jac[2 * n_samples + a * n_seg + j, a * n_seg + j] = weight
-                if j > 0:
-                    jac[2 * n_samples + a * n_seg + j, a * n_seg + j - 1] = -weight
-        normal = jac.T @ jac
-        gradient = jac.T @ r
-        scale = 0.0
-        for i in range(n_vars):
-            scale = max(scale, normal[i, i])
-        accepted = False
-        for _ in range(8):
-            damped = normal.copy()
-            for i in range(n_vars):
-                damped[i, i] += damping * scale + 1e-12
-            z_new = np.minimum(np.maximum(z + np.linalg.solve(damped, -gradient), -u_max),
-                               u_max)
-            r_new = np.empty(n_rows)
-            rollout(x0, 0, z_new, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride,
-                    r_new, trial_boundaries, True)
-            smoothness(z_new, n_seg, u_last, weight, r_new, 2 * n_samples)
-            cost_new = (r_new * r_new).sum()
-            if cost_new < cost:
-                z[:] = z_new
-                r[:] = r_new
-                boundaries[:, :] = trial_boundaries
-                cost = cost_new
-                damping = max(damping / 4.0, 1e-9)
-                accepted = True
-                break
-            damping *= 8.0
-        if not accepted:
-            break
-    return cost
-
-
-@njit(cache=True)
-def taylor_reference(ref, dref, k, n, dt):
-    """q* + dq* t + ddq* t^2 / 2 from sample k, for n samples of dt."""
-    out = np.empty((n, 2))
-    for i in range(n):
-        t = i * dt
-        for a in range(2):
-            out[i, a] = ref[k, a] + dref[k, a] * t + 0.5 * dref[k, 2 + a] * t * t
-    return out
 
 
 @njit(cache=True)
@@ -201,7 +80,8 @@ def closed_loop(x, plant, model, ref, dref, k0, k1, dt, n_seg, seg_steps, every,
             for i in range(4):
                 acc[i] += gain * (x[2 + i] - predicted[2 + i]) / (periods * dt)
         if taylor:
-            local = taylor_reference(ref, dref, k, n_seg * periods + 1, dt)
+            sample = np.concatenate((ref[k], dref[k]))
+            local = taylor_reference(sample, n_seg * periods + 1, dt)
             plan(z, x, acc, local, 0, stride, u_last, model, n_seg, seg_steps, every, h,
                  weight, iterations, u_max, boundaries)
         else:

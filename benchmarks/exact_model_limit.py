@@ -52,6 +52,12 @@ def in_band(cfg, draws, band: float, exact: bool) -> np.ndarray:
     return settled_errors(cfg, draws, exact) < band
 
 
+def law_only(cfg):
+    """``cfg`` with cascade-robust's predictive stage off (horizon = 0): the law of items
+    1-7, which these benchmarks analyse (the stage's figures come from the study itself)."""
+    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, horizon=0.0))
+
+
 def study_from_args(description: str):
     """(config, settings, draws) of the study, with ``--runs`` and ``--uncertainty``."""
     ap = argparse.ArgumentParser(description=description)
@@ -59,6 +65,7 @@ def study_from_args(description: str):
     ap.add_argument("--uncertainty", type=float, default=None)
     args = ap.parse_args()
     cfg, raw = load_study(STUDY)
+    cfg = law_only(cfg)
     overrides = {"runs": args.runs}
     if args.uncertainty is not None:
         overrides["uncertainty"] = args.uncertainty

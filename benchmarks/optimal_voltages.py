@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
+from exact_model_limit import law_only  # beside this file
 from twinrotor.identify.fit import replay
 from twinrotor.model import layout as P
 from twinrotor.montecarlo.engine import draw
@@ -42,8 +43,10 @@ EVERY = 10  # compare the angles every EVERY controller periods
 
 
 def study():
-    """(config, settings, draws) of the 1000-plant study: the same seed, the same plants."""
+    """(config, settings, draws) of the 1000-plant study: the same seed, the same plants,
+    the predictive stage off (``exact_model_limit.law_only``)."""
     cfg, raw = load_study(STUDY)
+    cfg = law_only(cfg)
     settings = resolve_settings(raw, runs=1000)
     return cfg, settings, draw(cfg, settings)
 

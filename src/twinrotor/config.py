@@ -427,6 +427,12 @@ def _build(tables: dict[str, Any], controller: ControllerDesign, reference_table
         if lock in (name, "both") and x0[2 + axis] != 0.0:
             raise ConfigError(f"[initial] d{name} = {x0[2 + axis]!r} rad/s but [model] lock = "
                               f"{lock!r} pins {name}: a locked axis starts at rest")
+    segment = getattr(controller, "segment", None)  # cascade-robust's predictive stage
+    if segment is not None and controller.horizon > 0.0:
+        periods = round(segment / sim.dt)
+        if periods < 1 or abs(periods * sim.dt - segment) > 1e-9 * segment:
+            raise ConfigError(f"[controller] segment = {segment!r} s is not a whole number "
+                              f"of dt = {sim.dt!r} s")
     delay = tables["actuators"].delay
     delay_steps = round(delay / sim.dt)
     if abs(delay_steps * sim.dt - delay) > 1e-9:

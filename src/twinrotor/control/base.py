@@ -55,6 +55,7 @@ class ControllerError(RuntimeError):
 
 STATUS_MESSAGES = {
     1: "E(q) is singular (|cos psi| < 1e-6): the cascade cannot invert Eq. 61",
+    2: "cascade-robust's 'segment' is not a whole number of sampling periods dt",
     99: "unknown controller kind",
 }
 

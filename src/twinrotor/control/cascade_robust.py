@@ -66,10 +66,32 @@ each sample, what the nominal model gets wrong, on two levels:
    while a 0.5 s step asks for 0.02 N m that only lengthens the saturation (0.97 s instead
    of 0.84 s on step-phi).
 
+8. Predictive stage (``horizon`` > 0, s): a supervised receding horizon
+   (``twinrotor.control.horizon``) for the plants where items 1-7 still miss (the
+   weak-gravity plants of a ±10 % study, whose main-rotor reaction torque on yaw makes
+   the loop oscillate at rotor reversals). The law runs as above until the supervisor
+   sees, at t >= ``supervise_after`` (s), either angle's error above ``switch_error``
+   (rad) while the law's voltage has not saturated for ``saturation_hold`` s (where the
+   voltage limit is the cause, planning only makes it worse). From then on, every
+   ``segment`` s the voltages are re-planned over ``horizon`` s on the nominal model plus
+   four learnt acceleration offsets, with the reference extrapolated from the present
+   sample, and held over the segment. The switch is bumpless: the first plan starts from
+   the law's voltage held and the offsets from the observers' estimates, M(q)^-1 d_hat on
+   the axes and d_hat_e on the rotors. The observers keep running on the applied voltage,
+   and the stage stays on to the end of the run, unless either error exceeds
+   ``fallback_error`` (rad): then the law takes over again, for good (a plan on a model
+   that cannot predict the plant, for example pinned at a stop, would only drift). Settings: ``model_step`` (s),
+   ``error_every``, ``smooth_weight`` (rad/V), ``iterations``, ``offset_gain``; see the
+   horizon module. Each re-plan costs about 30 ms of computing (a 3 s horizon, 3
+   iterations): fine in simulation, while a rig would need the plan computed beside its
+   1 ms loop.
+
 Gains vector: the cascade's six (kp_e, kd_m, kp_m pairs), then the pairs observer_time,
 rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_limit, the
 feed-forward flag, the error_limit pair, coulomb_band, reaction_zero, zero_floor, the
-reaction_feedforward flag and reaction_limit (``GAINS_SIZE`` entries, indices below).
+reaction_feedforward flag and reaction_limit, then item 8's horizon, segment, model_step,
+error_every, smooth_weight, iterations, offset_gain, supervise_after, switch_error,
+saturation_hold and fallback_error (``GAINS_SIZE`` entries, indices below).
 ``error_limit`` (rad): K_P^m of Eq. 62 acts on e_q clamped to +-error_limit (a
 saturated PD): large initial errors then ask for a bounded acceleration instead of driving
 both rotors into a saturated limit cycle.
@@ -79,7 +101,11 @@ Internal state ``cstate`` (slots named below; zero at t = 0):
 d_hat_e (rad/s^2); ``Z_PSI, Z_PHI`` integrals of e_q (rad s); ``PSI_PREV .. OMT_PREV`` the
 measured state of the previous sample; ``UM_PREV, UT_PREV`` the applied (saturated)
 voltages of the previous sample (V); ``WRM_PREV, WRT_PREV`` the reference omega* of the
-feed-forward (rad/s); ``STARTED`` 1 once a sample has been taken.
+feed-forward (rad/s); ``STARTED`` 1 once a sample has been taken; item 8's
+``PREDICTING`` (1 once the horizon has taken over, ``HANDED_BACK`` after a fall-back), ``COUNTDOWN`` (samples to the next
+re-plan), ``LAST_SATURATED`` (s), ``UM_HOLD, UT_HOLD`` (the held pair, V), the offsets at
+``ACC``, the predicted state at ``PREDICTED`` and the plan at ``PLAN`` (up to
+``MAX_SEGMENTS`` segments).
 """
 
 from __future__ import annotations
@@ -89,6 +115,7 @@ import math
 import numpy as np
 from numba import njit
 
+from twinrotor.control.horizon import replan
 from twinrotor.control.cascade import (
     KD_M_PHI,
     KD_M_PSI,
@@ -114,13 +141,23 @@ from twinrotor.model.trig import sin_cos
 T_OBS_PSI, T_OBS_PHI, T_ROT_M, T_ROT_T, KI_PSI, KI_PHI, AW_PSI, AW_PHI = range(6, 14)
 TORQUE_LIMIT, ROTOR_LIMIT, INTEGRAL_LIMIT, FEEDFORWARD, ELIM_PSI, ELIM_PHI = range(14, 20)
 COULOMB_BAND, ZERO_REF, ZERO_FLOOR, REACTION_FF, REACTION_LIMIT = range(20, 25)
-GAINS_SIZE = 25
+HORIZON, SEGMENT, MODEL_STEP, ERROR_EVERY, SMOOTH_WEIGHT, ITERATIONS = range(25, 31)
+OFFSET_GAIN, SUPERVISE_AFTER, SWITCH_ERROR, SATURATION_HOLD, FALLBACK_ERROR = range(31, 36)
+GAINS_SIZE = 36
 
 # cstate slots
 D_PSI, D_PHI, DE_M, DE_T, Z_PSI, Z_PHI = range(6)
 PSI_PREV, PHI_PREV, DPSI_PREV, DPHI_PREV, OMM_PREV, OMT_PREV = range(6, 12)
 UM_PREV, UT_PREV, WRM_PREV, WRT_PREV, STARTED = range(12, 17)
-STATE_SLOTS = 17
+# item 8: the supervisor and the receding horizon
+PREDICTING, COUNTDOWN, LAST_SATURATED, UM_HOLD, UT_HOLD = range(17, 22)
+ACC = 22  # four acceleration offsets [pitch, yaw, main rotor, tail rotor]
+PREDICTED = 26  # the model's state one segment ahead (six slots)
+PLAN = 32  # the plan z = [u_m of each segment, u_t of each segment]
+MAX_SEGMENTS = 80
+STATE_SLOTS = PLAN + 2 * MAX_SEGMENTS
+HANDED_BACK = 2.0  # PREDICTING after a fall-back to the law
+STATUS_SEGMENT = 2  # the segment is not a whole number of sampling periods
 
 
 @njit(cache=True, error_model="numpy")
@@ -248,8 +285,66 @@ def schedule_factor(x, gains, p) -> float:
     return min(1.0, max(gains[ZERO_FLOOR], z / z_ref))
 
 
+@njit(cache=True, error_model="numpy")
+def _offsets_from_observers(x, p, cstate) -> None:
+    """The horizon's first acceleration offsets from the law's observers (items 1-2):
+    M(q)^-1 d_hat on the axes (d_hat = M q_ddot + D - E Omega) and d_hat_e on the rotors."""
+    s, c = sin_cos(x[0])
+    m11, m12, m22 = mass_matrix(s, c, p)
+    det = m11 * m22 - m12 * m12
+    cstate[ACC] = (m22 * cstate[D_PSI] - m12 * cstate[D_PHI]) / det
+    cstate[ACC + 1] = (m11 * cstate[D_PHI] - m12 * cstate[D_PSI]) / det
+    cstate[ACC + 2], cstate[ACC + 3] = cstate[DE_M], cstate[DE_T]
+
+
+@njit(cache=True, error_model="numpy")
+def _predictive(t: float, x, ref, gains, p, cstate, dt: float, u_m: float, u_t: float):
+    """Item 8: the supervisor and the receding horizon. Returns (u_m, u_t, status): the
+    law's voltages until the horizon takes over, then the plan's, held over each segment."""
+    u_max = p[P.u_max]
+    mode = cstate[PREDICTING]
+    error = max(abs(x[0] - ref[0]), abs(x[1] - ref[1]))
+    if mode == HANDED_BACK:
+        return u_m, u_t, 0
+    if mode == 1.0 and error > gains[FALLBACK_ERROR]:  # the horizon is losing the plant
+        cstate[PREDICTING] = HANDED_BACK
+        return u_m, u_t, 0
+    if mode == 0.0:
+        if abs(u_m) > u_max or abs(u_t) > u_max:
+            cstate[LAST_SATURATED] = t
+        if not (t >= gains[SUPERVISE_AFTER] and error > gains[SWITCH_ERROR]
+                and t - cstate[LAST_SATURATED] >= gains[SATURATION_HOLD]):
+            return u_m, u_t, 0
+        periods = round(gains[SEGMENT] / dt)
+        if periods < 1 or abs(periods * dt - gains[SEGMENT]) > 1e-9 * gains[SEGMENT]:
+            return u_m, u_t, STATUS_SEGMENT
+        cstate[PREDICTING] = 1.0
+        n_seg = round(gains[HORIZON] / gains[SEGMENT])
+        us_m, us_t = _clamp(u_m, u_max), _clamp(u_t, u_max)
+        cstate[PLAN:PLAN + n_seg] = us_m  # the law's voltage, held, as the first guess
+        cstate[PLAN + n_seg:PLAN + 2 * n_seg] = us_t
+        cstate[UM_HOLD], cstate[UT_HOLD] = us_m, us_t
+        cstate[COUNTDOWN] = 0.0
+        _offsets_from_observers(x, p, cstate)
+        first = True
+    else:
+        first = False
+    if cstate[COUNTDOWN] <= 0.0:
+        n_seg = round(gains[HORIZON] / gains[SEGMENT])
+        seg_steps = round(gains[SEGMENT] / gains[MODEL_STEP])
+        z = cstate[PLAN:PLAN + 2 * n_seg]
+        u_last = np.array([cstate[UM_HOLD], cstate[UT_HOLD]])
+        replan(x, ref, p, z, cstate[ACC:ACC + 4], cstate[PREDICTED:PREDICTED + 6], u_last,
+               n_seg, seg_steps, round(gains[ERROR_EVERY]), gains[MODEL_STEP],
+               gains[SMOOTH_WEIGHT], round(gains[ITERATIONS]), gains[OFFSET_GAIN], first)
+        cstate[UM_HOLD], cstate[UT_HOLD] = z[0], z[n_seg]
+        cstate[COUNTDOWN] = round(gains[SEGMENT] / dt)
+    cstate[COUNTDOWN] -= 1.0
+    return cstate[UM_HOLD], cstate[UT_HOLD], 0
+
+
 @njit(cache=True, error_model="numpy", _nrt=True)  # allocates (_feedforward)
-def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
+def cascade_robust_law(t: float, x, ref, gains, p, cstate, dt: float, diag):
     """Eqs. 55-64 with the observers, integrators and feed-forward of the module
     docstring: (u_m, u_t, status) before saturation.
 
@@ -286,6 +381,8 @@ def cascade_robust_law(x, ref, gains, p, cstate, dt: float, diag):
     w_m_ref, w_t_ref = signed_sqrt(om_m), signed_sqrt(om_t)
     u_m, u_t = inner_loop(x[4], x[5], w_m_ref, w_t_ref, gains, p,
                           ff_m - cstate[DE_M], ff_t - cstate[DE_T])  # fmt: skip
+    if gains[HORIZON] > 0.0 and status == 0:
+        u_m, u_t, status = _predictive(t, x, ref, gains, p, cstate, dt, u_m, u_t)
     u_max = p[P.u_max]
     us_m, us_t = _clamp(u_m, u_max), _clamp(u_t, u_max)
     lim = gains[INTEGRAL_LIMIT]

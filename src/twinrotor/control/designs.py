@@ -11,6 +11,7 @@ import numpy as np
 from twinrotor._schema import key
 from twinrotor.control import dispatch
 from twinrotor.control.base import ControllerDesign
+from twinrotor.control.cascade_robust import MAX_SEGMENTS
 
 Pair = tuple[float, float]
 
@@ -243,6 +244,10 @@ class CascadeRobustController(CascadeController):
     +-``reaction_limit`` (N m); ``reaction_zero`` (rad/s, 0: off) and ``zero_floor``: the
     outer loop and torque observers slowed by clamp(z / reaction_zero, zero_floor, 1), z
     the reaction-torque zero at the measured rotor speeds (items 6-7 of the module).
+    ``horizon`` (s, 0: off) ... ``saturation_hold`` (s): the supervised receding horizon
+    of item 8, which takes over from ``supervise_after`` on where the law's error exceeds
+    ``switch_error`` (rad) without saturated voltages, and hands back to the law for good
+    beyond ``fallback_error`` (rad) (see ``control.horizon``).
     """
 
     observer_time: Annotated[Pair, key("lumped-torque observer time constant [pitch, yaw] "
@@ -272,6 +277,25 @@ class CascadeRobustController(CascadeController):
                                         "below it (0: off)", "rad/s", ge=0)] = 6.0
     zero_floor: Annotated[float, key("smallest slow-down factor of that schedule", gt=0,
                                      le=1)] = 0.4
+    horizon: Annotated[float, key("receding horizon of the predictive stage (0: off)", "s",
+                                  ge=0)] = 3.0
+    segment: Annotated[float, key("length of one planned voltage pair, also the re-planning "
+                                  "period", "s", gt=0)] = 0.05
+    model_step: Annotated[float, key("RK4 step of the planning model", "s", gt=0)] = 0.005
+    error_every: Annotated[int, key("model steps between the plan's error samples", ge=1)] = 4
+    smooth_weight: Annotated[float, key("cost weight of each planned voltage change", "rad/V",
+                                        ge=0)] = 0.03
+    iterations: Annotated[int, key("Levenberg-Marquardt steps per re-plan", ge=1)] = 3
+    offset_gain: Annotated[float, key("share of a segment's misprediction the acceleration "
+                                      "offsets learn", gt=0, le=1)] = 0.2
+    supervise_after: Annotated[float, key("time from which the supervisor may start the "
+                                          "predictive stage", "s", ge=0)] = 15.0
+    switch_error: Annotated[float, key("tracking error (either angle) that starts the "
+                                       "predictive stage", "rad", gt=0)] = 0.003
+    saturation_hold: Annotated[float, key("no start within this time after the law's voltage "
+                                          "saturated", "s", ge=0)] = 5.0
+    fallback_error: Annotated[float, key("tracking error that hands the plant back to the law "
+                                         "for good", "rad", gt=0)] = 0.5
     kind = dispatch.CASCADE_ROBUST
     name = "cascade-robust"
 
@@ -298,13 +322,49 @@ class CascadeRobustController(CascadeController):
         object.__setattr__(self, "reaction_zero", zero)
         object.__setattr__(self, "zero_floor", floor)
         _check_hurwitz(self.ki_m, self.kd_m, self.kp_m)
+        self._check_predictive()
+
+    def _check_predictive(self) -> None:
+        """Item 8's settings: finite, in range, and a plan that fits ``cstate``."""
+        for name in ("horizon", "supervise_after", "saturation_hold", "smooth_weight"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name!r} must be >= 0 and finite, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
+        for name in ("segment", "model_step", "switch_error", "fallback_error"):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
+        for name in ("error_every", "iterations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+                raise ValueError(f"{name!r} must be a whole number >= 1, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        gain = float(self.offset_gain)
+        if not 0.0 < gain <= 1.0:
+            raise ValueError(f"'offset_gain' must be in (0, 1], got {self.offset_gain!r}")
+        object.__setattr__(self, "offset_gain", gain)
+        if self.horizon == 0.0:
+            return
+        segments = self.horizon / self.segment
+        if abs(segments - round(segments)) > 1e-9 * segments or not (
+                1 <= round(segments) <= MAX_SEGMENTS):
+            raise ValueError(
+                f"'horizon' / 'segment' must be a whole number of segments from 1 to "
+                f"{MAX_SEGMENTS}, got {self.horizon!r} / {self.segment!r} = {segments:.6g}")
+        steps = self.segment / self.model_step
+        if abs(steps - round(steps)) > 1e-9 * steps or round(steps) < 1:
+            raise ValueError(
+                f"'segment' / 'model_step' must be a whole number of model steps, got "
+                f"{self.segment!r} / {self.model_step!r} = {steps:.6g}")
 
     def gains_vector(self) -> np.ndarray:
         g = [*super().gains_vector(), *self.observer_time, *self.rotor_observer_time,
              *self.ki_m, *self.aw_gain, self.torque_limit, self.rotor_limit,
              self.integral_limit, float(self.feedforward), *self.error_limit,
              self.coulomb_band, self.reaction_zero, self.zero_floor,
-             float(self.reaction_feedforward), self.reaction_limit]  # fmt: skip
+             float(self.reaction_feedforward), self.reaction_limit, self.horizon,
+             self.segment, self.model_step, self.error_every, self.smooth_weight,
+             self.iterations, self.offset_gain, self.supervise_after, self.switch_error,
+             self.saturation_hold, self.fallback_error]  # fmt: skip
         return np.array(g, dtype=np.float64)
 
 

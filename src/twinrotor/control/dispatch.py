@@ -44,7 +44,7 @@ CASCADE_PLUS = 3
 CASCADE_ROBUST = 4
 PROGRAM = 5
 STATUS_UNKNOWN_KIND = 99
-STATE_SIZE = max(8, STATE_SLOTS)  # length of cstate every kind receives (17: cascade-robust)
+STATE_SIZE = max(8, STATE_SLOTS)  # length of cstate every kind receives (cascade-robust's)
 DIAG_SIZE = 4  # [omega_m*, omega_t*, gamma_psi, gamma_phi]; NaN where a kind has none
 
 
@@ -70,7 +70,7 @@ def _cascade_plus(t, x, ref, gains, p, cstate, dt, diag):
 
 @inline_kernel
 def _cascade_robust(t, x, ref, gains, p, cstate, dt, diag):
-    return cascade_robust_law(x, ref, gains, p, cstate, dt, diag)
+    return cascade_robust_law(t, x, ref, gains, p, cstate, dt, diag)
 
 
 @inline_kernel

@@ -1,36 +1,21 @@
-"""benchmarks/compiled_horizon.py: its planning model and solver against the package's plant.
-
-The README quotes that benchmark's figures, so its model step is held to the package's RK4
-step, its offsets to the rows they belong to, and its solver to lowering its cost.
-"""
+"""twinrotor.control.horizon (cascade-robust's predictive stage, also used by
+benchmarks/compiled_horizon.py): its planning model against the package's plant, its
+offsets on the rows they belong to, and its solver lowering its cost."""
 
 from __future__ import annotations
-
-import importlib
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from twinrotor.control import horizon
 from twinrotor.model import layout as P
 from twinrotor.model.plant import rk4_step
 from twinrotor.parameters import Parameters
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 X0 = np.array([0.3, 0.2, 0.1, -0.2, 150.0, -80.0])  # away from the stops
 
 
-@pytest.fixture(scope="module")
-def horizon():
-    sys.path.insert(0, str(BENCHMARKS))  # it imports optimal_voltages from beside itself
-    try:
-        return importlib.import_module("compiled_horizon")
-    finally:
-        sys.path.remove(str(BENCHMARKS))
-
-
-def test_model_step_without_offsets_is_the_plants_rk4_step(horizon) -> None:
+def test_model_step_without_offsets_is_the_plants_rk4_step() -> None:
     p = Parameters().to_vector()
     expected, got = X0.copy(), X0.copy()
     rk4_step(expected, 1.2, -0.7, p, 0.0, 0.0, 0.005, np.empty((4, 6)), 0)
@@ -38,7 +23,7 @@ def test_model_step_without_offsets_is_the_plants_rk4_step(horizon) -> None:
     np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-15)
 
 
-def test_offsets_add_to_the_four_accelerations(horizon) -> None:
+def test_offsets_add_to_the_four_accelerations() -> None:
     # one short step: each velocity moves by h a_i more, each angle by h^2 a / 2 more
     p, h, acc = Parameters().to_vector(), 1e-4, np.array([1.0, 2.0, 3.0, 4.0])
     free, pushed = X0.copy(), X0.copy()
@@ -48,7 +33,7 @@ def test_offsets_add_to_the_four_accelerations(horizon) -> None:
     np.testing.assert_allclose((pushed - free)[:2] / (0.5 * h * h), acc[:2], rtol=1e-3)
 
 
-def test_plan_lowers_the_cost_and_keeps_the_voltage_limit(horizon) -> None:
+def test_plan_lowers_the_cost_and_keeps_the_voltage_limit() -> None:
     p = Parameters().to_vector()
     u_max = p[P.u_max]
     n_seg, seg_steps, every, h, weight = 10, 10, 2, 0.01, 0.03  # 1 s in 0.1 s segments
