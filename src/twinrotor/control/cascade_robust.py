@@ -80,11 +80,11 @@ each sample, what the nominal model gets wrong, on two levels:
    the axes and d_hat_e on the rotors. The observers keep running on the applied voltage,
    and the stage stays on to the end of the run, unless either error exceeds
    ``fallback_error`` (rad): then the law takes over again, for good (a plan on a model
-   that cannot predict the plant, for example pinned at a stop, would only drift). Settings: ``model_step`` (s),
-   ``error_every``, ``smooth_weight`` (rad/V), ``iterations``, ``offset_gain``; see the
-   horizon module. Each re-plan costs about 30 ms of computing (a 3 s horizon, 3
-   iterations): fine in simulation, while a rig would need the plan computed beside its
-   1 ms loop.
+   that cannot predict the plant, for example pinned at a stop, would only drift).
+   Settings: ``model_step`` (s), ``error_every``, ``smooth_weight`` (rad/V),
+   ``iterations``, ``offset_gain``; see the horizon module. Each re-plan costs about
+   30 ms of computing (a 3 s horizon, 3 iterations): fine in simulation, while a rig
+   would need the plan computed beside its 1 ms loop.
 
 Gains vector: the cascade's six (kp_e, kd_m, kp_m pairs), then the pairs observer_time,
 rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_limit, the
@@ -102,10 +102,10 @@ d_hat_e (rad/s^2); ``Z_PSI, Z_PHI`` integrals of e_q (rad s); ``PSI_PREV .. OMT_
 measured state of the previous sample; ``UM_PREV, UT_PREV`` the applied (saturated)
 voltages of the previous sample (V); ``WRM_PREV, WRT_PREV`` the reference omega* of the
 feed-forward (rad/s); ``STARTED`` 1 once a sample has been taken; item 8's
-``PREDICTING`` (1 once the horizon has taken over, ``HANDED_BACK`` after a fall-back), ``COUNTDOWN`` (samples to the next
-re-plan), ``LAST_SATURATED`` (s), ``UM_HOLD, UT_HOLD`` (the held pair, V), the offsets at
-``ACC``, the predicted state at ``PREDICTED`` and the plan at ``PLAN`` (up to
-``MAX_SEGMENTS`` segments).
+``PREDICTING`` (1 once the horizon has taken over, ``HANDED_BACK`` after a fall-back),
+``COUNTDOWN`` (samples to the next re-plan), ``LAST_SATURATED`` (s), ``UM_HOLD, UT_HOLD``
+(the held pair, V), the offsets at ``ACC``, the predicted state at ``PREDICTED`` and the
+plan at ``PLAN`` (up to ``MAX_SEGMENTS`` segments).
 """
 
 from __future__ import annotations
@@ -115,7 +115,6 @@ import math
 import numpy as np
 from numba import njit
 
-from twinrotor.control.horizon import replan
 from twinrotor.control.cascade import (
     KD_M_PHI,
     KD_M_PSI,
@@ -124,6 +123,7 @@ from twinrotor.control.cascade import (
     inner_loop,
     mechanical_demand,
 )
+from twinrotor.control.horizon import replan
 from twinrotor.model import layout as P
 from twinrotor.model.electrical import gamma_terms
 from twinrotor.model.inverse import signed_sqrt, solve_rotor_thrusts
