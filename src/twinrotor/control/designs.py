@@ -293,7 +293,7 @@ class CascadeRobustController(CascadeController):
     switch_error: Annotated[float, key("tracking error (either angle) that starts the "
                                        "predictive stage", "rad", gt=0)] = 0.003
     saturation_hold: Annotated[float, key("no start within this time after the law's voltage "
-                                          "saturated", "s", ge=0)] = 5.0
+                                          "saturated", "s", ge=0)] = 1.0
     fallback_error: Annotated[float, key("tracking error that hands the plant back to the law "
                                          "for good", "rad", gt=0)] = 0.5
     kind = dispatch.CASCADE_ROBUST
