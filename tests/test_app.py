@@ -298,7 +298,7 @@ def test_animation_plays_and_moves_the_plot_cursor(page):
 
     # frames sent before the pause may still arrive, the readout, the cursor and the rig
     # drawing each in their own message: wait until the page has settled on one frame
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 30  # a bound on the wait (a loaded machine is slow)
     k, t, cursor, slope, psi_shown = shown()
     while time.monotonic() < deadline:
         time.sleep(0.3)

@@ -34,6 +34,7 @@ from twinrotor.rig.runner import RunStopped, run
 from twinrotor.rig.settings import rig_settings
 
 RES = 2 * math.pi / 4096
+ROOT = Path(__file__).resolve().parents[1]
 CONFIG = f"""
 [simulation]
 duration = 60.0
@@ -353,3 +354,13 @@ def test_a_run_folder_can_be_overwritten_but_never_one_with_foreign_files(tmp_pa
                              timeout=300)
     assert refused.returncode == 2 and "did not write" in refused.stderr
     assert (out / "notes.txt").read_text() == "mine" and (out / "trajectory.csv").exists()
+
+
+def test_run_warns_that_cascade_robusts_predictive_stage_overruns_a_real_time_loop(tmp_path):
+    # configs/cascade-robust.toml has the stage on; a real-time run is told, by name
+    config = ROOT / "configs" / "cascade-robust.toml"
+    command = _cli("run", "--rig", "sim", "--config", str(config), "--duration", "0.05",
+                   "--out", str(tmp_path / "run"))
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "predictive stage is on (horizon = 3 s)" in done.stderr

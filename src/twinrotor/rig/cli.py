@@ -98,6 +98,11 @@ def _run(args: argparse.Namespace) -> int:
     from twinrotor.simulation.run import resolve_config
 
     cfg = measured_only(resolve_config(args.config, duration=args.duration))
+    if getattr(cfg.controller, "horizon", 0.0) > 0.0 and not args.lockstep:
+        print("twinrotor run: warning: cascade-robust's predictive stage is on (horizon = "
+              f"{cfg.controller.horizon:g} s): a re-plan takes about 30 ms, so once it takes "
+              "over the loop overruns its period; set horizon = 0 in [controller] on a rig",
+              file=sys.stderr)
     safety = load_rig_settings(args.config, cfg.params)
     previous = check_out_folder(args.out, overwrite=args.overwrite)
     if previous:  # --overwrite of an earlier run's folder: only the files it listed go
