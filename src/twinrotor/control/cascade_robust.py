@@ -346,7 +346,8 @@ def _predictive(t: float, x, ref, gains, p, cstate, dt: float, u_m: float, u_t: 
 @njit(cache=True, error_model="numpy", _nrt=True)  # allocates (_feedforward)
 def cascade_robust_law(t: float, x, ref, gains, p, cstate, dt: float, diag):
     """Eqs. 55-64 with the observers, integrators and feed-forward of the module
-    docstring: (u_m, u_t, status) before saturation.
+    docstring, and item 8's supervised horizon (which reads the sample's time t, s):
+    (u_m, u_t, status) before saturation.
 
     ``diag`` receives [omega_m*, omega_t*, gamma_psi, gamma_phi].
     """
