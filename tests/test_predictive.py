@@ -8,15 +8,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from test_cascade_robust import _hold as hold  # beside this file
 from twinrotor import simulate
-from twinrotor.config import ConfigError, SimulationConfig, SimulationOptions, load_config
+from twinrotor.config import ConfigError, SimulationConfig, load_config
 from twinrotor.control import cascade_robust as R
 from twinrotor.control.designs import CascadeRobustController
 from twinrotor.control.horizon import model_step, replan
 from twinrotor.model import layout as P
 from twinrotor.model.plant import _rhs
 from twinrotor.parameters import Parameters
-from twinrotor.references import ConstantReference, PaperReference, StepReference
+from twinrotor.references import PaperReference, StepReference
 from twinrotor.trim import trim
 
 
@@ -48,16 +49,8 @@ def test_offsets_learn_a_constant_acceleration_by_the_gain_per_segment() -> None
 
 
 def _hold(design, tau, duration, q=(0.3, 0.0)):
-    """Hold q from the nominal trim through the sampled controller; (result, cstate)."""
-    ref = ConstantReference(*q)
-    plant = Parameters()
-    ctrl = design.sampled(ref, 1e-3)
-    cfg = SimulationConfig(
-        params=plant, controller=design, reference=ref,
-        initial_state=tuple(trim(q[0], q[1], plant).state), duration=duration,
-        options=SimulationOptions(torque_psi=tau[0], torque_phi=tau[1]),
-    )  # fmt: skip
-    return simulate(cfg, controller=ctrl), ctrl._cstate
+    """test_cascade_robust's hold of q on the nominal plant: (result, cstate)."""
+    return hold(design, Parameters(), tau, duration, q)
 
 
 def test_horizon_removes_a_constant_torque_the_law_keeps() -> None:
