@@ -1,5 +1,6 @@
-"""cascade-robust's predictive stage (item 8): the horizon's offsets against a closed form,
-the supervisor's rules, the constant torque it removes, and its settings' errors."""
+"""cascade-robust's predictive stage (items 8-9): the horizon's offsets against a closed
+form, the supervisor's rules, the constant torque it removes, the gravity fit against the
+plant's own coefficients, and its settings' errors."""
 
 from __future__ import annotations
 
@@ -53,18 +54,23 @@ def _hold(design, tau, duration, q=(0.3, 0.0)):
     return hold(design, Parameters(), tau, duration, q)
 
 
-def test_horizon_removes_a_constant_torque_the_law_keeps() -> None:
+@pytest.mark.parametrize("fit_gravity", [False, True])
+def test_horizon_removes_a_constant_torque_the_law_keeps(fit_gravity) -> None:
     # With its observers off, the law keeps Eq. 63's offset against a constant torque
     # (e = (K_P^m)^-1 M^-1 tau: 23 mrad on pitch, 77 mrad on yaw here). The supervisor
     # hands over at 1 s; from then on only the horizon's learnt offsets can remove it.
+    # Held at one angle, the torque would look like a gravity error to item 9's fit: the
+    # pitch angles do not determine its two coefficients, so it keeps the nominal gravity.
     tau = (0.02, 0.01)
     law = CascadeRobustController(observer_time=(0.0, 0.0), rotor_observer_time=(0.0, 0.0),
-                                  horizon=0.0)
+                                  horizon=0.0, fit_gravity=fit_gravity)
     res_law, _ = _hold(law, tau, 8.0)
     assert abs(res_law["psi"][-1] - 0.3) > 0.02 and abs(res_law["phi"][-1]) > 0.07
     design = replace(law, horizon=1.0, supervise_after=1.0, saturation_hold=0.0)
     res, cstate = _hold(design, tau, 10.0)
     assert cstate[R.PREDICTING] == 1.0
+    assert (cstate[R.GRAVITY_SUMS] > 0.0) == fit_gravity
+    assert not cstate[R.GRAVITY_FIT:R.GRAVITY_FIT + 2].any()
     late = res["t"] >= 9.0  # the issue's steady-state goal: 1e-4 rad
     assert np.abs(res["psi"][late] - 0.3).max() < 1e-4
     assert np.abs(res["phi"][late]).max() < 1e-4
@@ -111,6 +117,60 @@ def test_the_switch_starts_from_the_observers_estimates() -> None:
     np.testing.assert_allclose(cstate[R.ACC:R.ACC + 2], np.subtract(pushed, free)[2:4],
                                rtol=1e-12)
     np.testing.assert_array_equal(cstate[R.ACC + 2:R.ACC + 4], [7.0, -5.0])
+
+
+def test_with_a_fitted_gravity_the_switch_predicts_the_same_accelerations() -> None:
+    # item 9: the planning model holds the fitted gravity, so the first pitch offset is
+    # d_hat less that part. Planning model plus offsets then predicts what the nominal
+    # model plus d_hat does (within 1 %: the fitted lm_T1, lm_T2 also move M12 and C21),
+    # where keeping the whole d_hat would count the fitted part twice (about 0.8 rad/s^2)
+    p = Parameters().to_vector()
+    x = np.array([0.4, -0.3, 0.2, -0.1, 200.0, -60.0])
+    cstate = np.zeros(R.STATE_SLOTS)
+    cstate[[R.D_PSI, R.D_PHI, R.DE_M, R.DE_T]] = 0.03, -0.01, 7.0, -5.0
+    cstate[R.GRAVITY_FIT:R.GRAVITY_FIT + 2] = -0.006, 0.002
+    model = R.planning_model(p, cstate)
+    R._offsets_from_observers(x, model, cstate)
+    pushed = np.array(_rhs(*x, 1.0, 0.5, p, 0.03, -0.01, 0))[2:4]
+    planned = np.array(_rhs(*x, 1.0, 0.5, model, 0.0, 0.0, 0))[2:4] + cstate[R.ACC:R.ACC + 2]
+    np.testing.assert_allclose(planned, pushed, rtol=1e-2)
+
+
+@pytest.mark.parametrize("plant", [
+    {"m_tr": 1.1 * Parameters().m_tr, "m_cb": 0.9 * Parameters().m_cb},
+    {"m_t": 0.9 * Parameters().m_t, "l_cb": 1.1 * Parameters().l_cb},
+])
+def test_the_gravity_fit_finds_the_plants_gravity_coefficients(plant) -> None:
+    # item 9 on 15 s of the paper run (the law alone, pitch from rest to 0.6 rad and
+    # back): the fitted dlm_T1, dlm_T2 are the plant's lm_T1, lm_T2 (Eqs. 17-18, 22-23,
+    # from Parameters) less the nominal ones, within 3 % of the larger. The masses also
+    # change M, whose error times the accelerations is what the fit cannot explain.
+    true, nominal = Parameters(**plant), Parameters()
+    design = CascadeRobustController(horizon=0.0)
+    ref = PaperReference()
+    ctrl = design.sampled(ref, 1e-3)
+    simulate(SimulationConfig(params=true, controller=design, reference=ref, duration=15.0),
+             controller=ctrl)
+    R._solve_gravity(ctrl._cstate)
+    fitted = ctrl._cstate[R.GRAVITY_FIT:R.GRAVITY_FIT + 2]
+    pick = [P.lm_T1, P.lm_T2]
+    expected = true.to_vector()[pick] - nominal.to_vector()[pick]
+    np.testing.assert_allclose(fitted, expected, atol=0.03 * np.abs(expected).max())
+    model = R.planning_model(nominal.to_vector(), ctrl._cstate)
+    np.testing.assert_allclose(model[pick], true.to_vector()[pick], rtol=0.02)
+
+
+def test_without_the_gravity_fit_the_horizon_plans_on_the_nominal_model() -> None:
+    design = CascadeRobustController(horizon=0.0, fit_gravity=False)
+    ref = PaperReference()
+    ctrl = design.sampled(ref, 1e-3)
+    simulate(SimulationConfig(controller=design, reference=ref, duration=2.0), controller=ctrl)
+    cstate = ctrl._cstate
+    assert not cstate[R.GRAVITY_SUMS:R.GRAVITY_FIT + 2].any()
+    p = Parameters().to_vector()
+    np.testing.assert_array_equal(R.planning_model(p, cstate), p)
+    with pytest.raises(ValueError, match="'fit_gravity' must be true or false, got 1"):
+        CascadeRobustController(fit_gravity=1)
 
 
 @pytest.mark.parametrize(("overrides", "name"), [

@@ -85,13 +85,30 @@ each sample, what the nominal model gets wrong, on two levels:
    ``iterations``, ``offset_gain``; see the horizon module. Each re-plan costs about
    30 ms of computing (a 3 s horizon, 3 iterations): fine in simulation, while a rig
    would need the plan computed beside its 1 ms loop.
+9. Gravity fit for the planning model (``fit_gravity``). On the plants item 8 still
+   missed, the constant pitch offset was not the trouble: their gravity torque
+   g (l_T1 m_T1 cos psi + l_T2 m_T2 sin psi) of Eq. 51 has another *slope*. l_T1 m_T1 is
+   a difference of moments (Eq. 18): over the 1000 plants of the ±10 % study it lies
+   between -0.78 and 3.0 times the nominal (74 plants have the other sign), and on the
+   missed plants dG/dpsi at psi = 0.5 rad is 1.8-2.2 times the nominal. A model with the
+   nominal stiffness plans the wrong pitch response. From the first sample, each raw
+   lumped pitch torque of item 1 (clamped to +-``torque_limit``; none within
+   ``STOP_MARGIN`` of a pitch stop) enters a least-squares fit of
+   d = -g (dlm_T1 cos psi + dlm_T2 sin psi), the gravity error's own form, weighted by
+   dt and regularised towards the nominal (``GRAVITY_RIDGE``). At the hand-over the fit
+   is solved once, and kept only if the pitch angles seen so far determine both
+   coefficients (``_solve_gravity``). The horizon then plans on the nominal parameters
+   with lm_T1, lm_T2 moved by the fit (``planning_model``), and its first pitch offset
+   is d_hat less the fitted part. The law's own transient (pitch from rest to psi*) is
+   the excitation the fit needs; the law itself does not use the fit.
 
 Gains vector: the cascade's six (kp_e, kd_m, kp_m pairs), then the pairs observer_time,
 rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_limit, the
 feed-forward flag, the error_limit pair, coulomb_band, reaction_zero, zero_floor, the
 reaction_feedforward flag and reaction_limit, then item 8's horizon, segment, model_step,
 error_every, smooth_weight, iterations, offset_gain, supervise_after, switch_error,
-saturation_hold and fallback_error (``GAINS_SIZE`` entries, indices below).
+saturation_hold and fallback_error, and item 9's fit_gravity flag (``GAINS_SIZE`` entries,
+indices below).
 ``error_limit`` (rad): K_P^m of Eq. 62 acts on e_q clamped to +-error_limit (a
 saturated PD): large initial errors then ask for a bounded acceleration instead of driving
 both rotors into a saturated limit cycle.
@@ -104,8 +121,9 @@ voltages of the previous sample (V); ``WRM_PREV, WRT_PREV`` the reference omega*
 feed-forward (rad/s); ``STARTED`` 1 once a sample has been taken; item 8's
 ``PREDICTING`` (1 once the horizon has taken over, ``HANDED_BACK`` after a fall-back),
 ``COUNTDOWN`` (samples to the next re-plan), ``LAST_SATURATED`` (s), ``UM_HOLD, UT_HOLD``
-(the held pair, V), the offsets at ``ACC``, the predicted state at ``PREDICTED`` and the
-plan at ``PLAN`` (up to ``MAX_SEGMENTS`` segments).
+(the held pair, V), the offsets at ``ACC``, the predicted state at ``PREDICTED``, the
+plan at ``PLAN`` (up to ``MAX_SEGMENTS`` segments), and item 9's normal equations at
+``GRAVITY_SUMS`` and solution [dlm_T1, dlm_T2] (kg m) at ``GRAVITY_FIT``.
 """
 
 from __future__ import annotations
@@ -143,7 +161,8 @@ TORQUE_LIMIT, ROTOR_LIMIT, INTEGRAL_LIMIT, FEEDFORWARD, ELIM_PSI, ELIM_PHI = ran
 COULOMB_BAND, ZERO_REF, ZERO_FLOOR, REACTION_FF, REACTION_LIMIT = range(20, 25)
 HORIZON, SEGMENT, MODEL_STEP, ERROR_EVERY, SMOOTH_WEIGHT, ITERATIONS = range(25, 31)
 OFFSET_GAIN, SUPERVISE_AFTER, SWITCH_ERROR, SATURATION_HOLD, FALLBACK_ERROR = range(31, 36)
-GAINS_SIZE = 36
+FIT_GRAVITY = 36
+GAINS_SIZE = 37
 
 # cstate slots
 D_PSI, D_PHI, DE_M, DE_T, Z_PSI, Z_PHI = range(6)
@@ -155,7 +174,12 @@ ACC = 22  # four acceleration offsets [pitch, yaw, main rotor, tail rotor]
 PREDICTED = 26  # the model's state one segment ahead (six slots)
 PLAN = 32  # the plan z = [u_m of each segment, u_t of each segment]
 MAX_SEGMENTS = 80
-STATE_SLOTS = PLAN + 2 * MAX_SEGMENTS
+# item 9: the gravity fit's sums [A11, A12, A22, b1, b2], then its result [dlm_T1, dlm_T2]
+GRAVITY_SUMS = PLAN + 2 * MAX_SEGMENTS
+GRAVITY_FIT = GRAVITY_SUMS + 5
+STATE_SLOTS = GRAVITY_FIT + 2
+GRAVITY_RIDGE = 1.0  # (N m / (kg m))^2 s: prior weight of the nominal gravity (item 9)
+STOP_MARGIN = 0.02  # rad: samples this close to a pitch stop stay out of the fit
 HANDED_BACK = 2.0  # PREDICTING after a fall-back to the law
 STATUS_SEGMENT = 2  # the segment is not a whole number of sampling periods
 
@@ -225,6 +249,8 @@ def _update_observers(x, gains, p, cstate, dt: float, lam: float) -> None:
     raw_psi, raw_phi = lumped_torque(q_prev, x[2:4], dt, cstate[OMM_PREV], cstate[OMT_PREV],
                                      dom_m, dom_t, p, gains[COULOMB_BAND])
     _lowpass(cstate, D_PSI, raw_psi, gains[T_OBS_PSI] / lam, gains[TORQUE_LIMIT], dt)
+    if gains[FIT_GRAVITY] != 0.0:
+        _accumulate_gravity(q_prev[0], _clamp(raw_psi, gains[TORQUE_LIMIT]), p, cstate, dt)
     _lowpass(cstate, D_PHI, raw_phi, gains[T_OBS_PHI] / lam, gains[TORQUE_LIMIT], dt)
     g_m, g_t = gamma_terms(cstate[OMM_PREV], cstate[OMT_PREV], p)
     raw_m = dom_m - p[P.n_m] * cstate[UM_PREV] - g_m
@@ -286,14 +312,64 @@ def schedule_factor(x, gains, p) -> float:
 
 
 @njit(cache=True, error_model="numpy")
+def _accumulate_gravity(psi: float, raw_psi: float, p, cstate, dt: float) -> None:
+    """Item 9: one sample of the least-squares fit of the raw pitch torque (N m) to the
+    gravity error -g (dlm_T1 cos psi + dlm_T2 sin psi) of Eq. 51 (``GRAVITY_SUMS``: the
+    normal equations, each sample weighted by dt). Samples near a pitch stop are left out:
+    there the raw torque holds the stop's reaction."""
+    if psi <= p[P.psi_min] + STOP_MARGIN or psi >= p[P.psi_max] - STOP_MARGIN:
+        return
+    s, c = sin_cos(psi)
+    f1, f2 = -p[P.g] * c, -p[P.g] * s
+    cstate[GRAVITY_SUMS] += dt * f1 * f1
+    cstate[GRAVITY_SUMS + 1] += dt * f1 * f2
+    cstate[GRAVITY_SUMS + 2] += dt * f2 * f2
+    cstate[GRAVITY_SUMS + 3] += dt * f1 * raw_psi
+    cstate[GRAVITY_SUMS + 4] += dt * f2 * raw_psi
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_gravity(cstate) -> None:
+    """Item 9: [dlm_T1, dlm_T2] (kg m) into ``GRAVITY_FIT``, ridge-regularised towards the
+    nominal gravity (``GRAVITY_RIDGE``). Zero (the nominal gravity) unless the data
+    outweigh that prior in every direction, that is unless the smaller eigenvalue of
+    their normal matrix exceeds ``GRAVITY_RIDGE``: held at one angle, a constant torque
+    and a gravity error look alike, and only pitch angles spread over the law's phase
+    tell the slope."""
+    a11, a12, a22 = cstate[GRAVITY_SUMS], cstate[GRAVITY_SUMS + 1], cstate[GRAVITY_SUMS + 2]
+    smaller = 0.5 * (a11 + a22) - math.sqrt(0.25 * (a11 - a22) ** 2 + a12 * a12)
+    if not smaller > GRAVITY_RIDGE:
+        cstate[GRAVITY_FIT] = cstate[GRAVITY_FIT + 1] = 0.0
+        return
+    a11 += GRAVITY_RIDGE
+    a22 += GRAVITY_RIDGE
+    b1, b2 = cstate[GRAVITY_SUMS + 3], cstate[GRAVITY_SUMS + 4]
+    det = a11 * a22 - a12 * a12
+    cstate[GRAVITY_FIT] = (a22 * b1 - a12 * b2) / det
+    cstate[GRAVITY_FIT + 1] = (a11 * b2 - a12 * b1) / det
+
+
+@njit(cache=True, error_model="numpy")
+def planning_model(p, cstate):
+    """The horizon's model: the nominal parameters, with item 9's fitted gravity."""
+    model = p.copy()
+    model[P.lm_T1] += cstate[GRAVITY_FIT]
+    model[P.lm_T2] += cstate[GRAVITY_FIT + 1]
+    return model
+
+
+@njit(cache=True, error_model="numpy")
 def _offsets_from_observers(x, p, cstate) -> None:
     """The horizon's first acceleration offsets from the law's observers (items 1-2):
-    M(q)^-1 d_hat on the axes (d_hat = M q_ddot + D - E Omega) and d_hat_e on the rotors."""
+    M(q)^-1 d on the axes and d_hat_e on the rotors, where d is d_hat (= M q_ddot + D -
+    E Omega) less the gravity error the planning model already holds (item 9); ``p`` is
+    the planning model."""
     s, c = sin_cos(x[0])
     m11, m12, m22 = mass_matrix(s, c, p)
     det = m11 * m22 - m12 * m12
-    cstate[ACC] = (m22 * cstate[D_PSI] - m12 * cstate[D_PHI]) / det
-    cstate[ACC + 1] = (m11 * cstate[D_PHI] - m12 * cstate[D_PSI]) / det
+    d_psi = cstate[D_PSI] + p[P.g] * (cstate[GRAVITY_FIT] * c + cstate[GRAVITY_FIT + 1] * s)
+    cstate[ACC] = (m22 * d_psi - m12 * cstate[D_PHI]) / det
+    cstate[ACC + 1] = (m11 * cstate[D_PHI] - m12 * d_psi) / det
     cstate[ACC + 2], cstate[ACC + 3] = cstate[DE_M], cstate[DE_T]
 
 
@@ -325,7 +401,9 @@ def _predictive(t: float, x, ref, gains, p, cstate, dt: float, u_m: float, u_t: 
         cstate[PLAN + n_seg:PLAN + 2 * n_seg] = us_t
         cstate[UM_HOLD], cstate[UT_HOLD] = us_m, us_t
         cstate[COUNTDOWN] = 0.0
-        _offsets_from_observers(x, p, cstate)
+        if gains[FIT_GRAVITY] != 0.0:
+            _solve_gravity(cstate)
+        _offsets_from_observers(x, planning_model(p, cstate), cstate)
         first = True
     else:
         first = False
@@ -334,9 +412,10 @@ def _predictive(t: float, x, ref, gains, p, cstate, dt: float, u_m: float, u_t: 
         seg_steps = round(gains[SEGMENT] / gains[MODEL_STEP])
         z = cstate[PLAN:PLAN + 2 * n_seg]
         u_last = np.array([cstate[UM_HOLD], cstate[UT_HOLD]])
-        replan(x, ref, p, z, cstate[ACC:ACC + 4], cstate[PREDICTED:PREDICTED + 6], u_last,
-               n_seg, seg_steps, round(gains[ERROR_EVERY]), gains[MODEL_STEP],
-               gains[SMOOTH_WEIGHT], round(gains[ITERATIONS]), gains[OFFSET_GAIN], first)
+        replan(x, ref, planning_model(p, cstate), z, cstate[ACC:ACC + 4],
+               cstate[PREDICTED:PREDICTED + 6], u_last, n_seg, seg_steps,
+               round(gains[ERROR_EVERY]), gains[MODEL_STEP], gains[SMOOTH_WEIGHT],
+               round(gains[ITERATIONS]), gains[OFFSET_GAIN], first)
         cstate[UM_HOLD], cstate[UT_HOLD] = z[0], z[n_seg]
         cstate[COUNTDOWN] = round(gains[SEGMENT] / dt)
     cstate[COUNTDOWN] -= 1.0

@@ -247,7 +247,8 @@ class CascadeRobustController(CascadeController):
     ``horizon`` (s, 0: off) ... ``saturation_hold`` (s): the supervised receding horizon
     of item 8, which takes over from ``supervise_after`` on where the law's error exceeds
     ``switch_error`` (rad) without saturated voltages, and hands back to the law for good
-    beyond ``fallback_error`` (rad) (see ``control.horizon``).
+    beyond ``fallback_error`` (rad) (see ``control.horizon``); with ``fit_gravity``, it
+    plans on the gravity torque fitted to the law's torque estimates (item 9).
     """
 
     observer_time: Annotated[Pair, key("lumped-torque observer time constant [pitch, yaw] "
@@ -296,6 +297,8 @@ class CascadeRobustController(CascadeController):
                                           "saturated", "s", ge=0)] = 1.0
     fallback_error: Annotated[float, key("tracking error that hands the plant back to the law "
                                          "for good", "rad", gt=0)] = 0.5
+    fit_gravity: Annotated[bool, key("fit the gravity torque's two coefficients to the law's "
+                                     "torque estimates and plan on the fitted model")] = True
     kind = dispatch.CASCADE_ROBUST
     name = "cascade-robust"
 
@@ -313,6 +316,7 @@ class CascadeRobustController(CascadeController):
         object.__setattr__(self, "feedforward", _flag(self.feedforward, "feedforward"))
         object.__setattr__(self, "reaction_feedforward",
                            _flag(self.reaction_feedforward, "reaction_feedforward"))
+        object.__setattr__(self, "fit_gravity", _flag(self.fit_gravity, "fit_gravity"))
         zero = float(self.reaction_zero)
         if not (np.isfinite(zero) and zero >= 0.0):
             raise ValueError(f"'reaction_zero' must be >= 0 and finite, got {self.reaction_zero!r}")
@@ -364,7 +368,7 @@ class CascadeRobustController(CascadeController):
              float(self.reaction_feedforward), self.reaction_limit, self.horizon,
              self.segment, self.model_step, self.error_every, self.smooth_weight,
              self.iterations, self.offset_gain, self.supervise_after, self.switch_error,
-             self.saturation_hold, self.fallback_error]  # fmt: skip
+             self.saturation_hold, self.fallback_error, float(self.fit_gravity)]  # fmt: skip
         return np.array(g, dtype=np.float64)
 
 
