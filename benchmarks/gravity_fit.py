@@ -14,7 +14,7 @@ about 10 minutes on two cores).
 - ``--mixed``: the stage without the fit, on runs 293 and 439, with the controller's
   model (law and horizon) exact on one group of parameters at a time and nominal
   elsewhere (``simulate_batch(..., controller_params=...)``): which model error makes the
-  stage miss them. Max error after 20 s, in mrad.
+  stage miss them. Max error after the study's settle time (20 s), in mrad.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ import dataclasses
 
 import numpy as np
 
-from optimal_voltages import study  # beside this file
+from exact_model_limit import settled_errors  # beside this file
+from optimal_voltages import study
 from twinrotor.control import cascade_robust as R
 from twinrotor.model import layout as P
 from twinrotor.parameters import PARAMETER_NAMES, Parameters
@@ -58,10 +59,9 @@ def smaller_eigenvalues(cfg, draws, chunk: int = 100) -> np.ndarray:
                              options=draws.options[rows], record_every=1)
         psi = res.record[:, :-1, 1]  # the samples the law's last period reads as q_prev
         inside = (psi > low) & (psi < high)
-        c, s = p[P.g] * np.cos(psi), p[P.g] * np.sin(psi)
-        a11, a12, a22 = ((cfg.dt * u * v * inside).sum(axis=1) for u, v in
-                         ((c, c), (c, s), (s, s)))
-        out.extend(0.5 * (a11 + a22) - np.sqrt(0.25 * (a11 - a22) ** 2 + a12 ** 2))
+        f = p[P.g] * np.stack([np.cos(psi), np.sin(psi)], axis=-1) * inside[..., None]
+        normal = cfg.dt * np.einsum("rki,rkj->rij", f, f)
+        out.extend(np.linalg.eigvalsh(normal)[:, 0])
     return np.array(out)
 
 
@@ -78,21 +78,17 @@ def mixed_model(nominal: np.ndarray, true: np.ndarray, exact: set[str],
 
 
 def mixed_errors(cfg, draws, plant: int) -> list[float]:
-    """Max error after 20 s (rad) of the stage without the fit on ``plant``, per row."""
+    """Max error after the settle time (rad) of the stage without the fit on ``plant``,
+    per row."""
     ctrl = dataclasses.replace(cfg.controller, horizon=3.0, fit_gravity=False)
     cfg = dataclasses.replace(cfg, controller=ctrl)
     nominal, true = cfg.params.to_vector(), draws.params[plant]
     rows = [plant, plant]  # a batch of one run would compile another signature
-    k20 = round(20.0 / cfg.dt)
     errors = []
     for _, exact, derived in ROWS:
         model = mixed_model(nominal, true, exact, derived)
-        res = simulate_batch(cfg, params=draws.params[rows],
-                             initial_states=draws.initial_states[rows],
-                             options=draws.options[rows], record_every=1,
-                             controller_params=np.array([model, model]))
-        rec = res.record[0]
-        errors.append(float(np.abs(rec[k20:, 1:3] - rec[k20:, 7:9]).max()))
+        errors.append(float(settled_errors(cfg, draws, runs=rows,
+                                           model=np.array([model, model]))[0]))
     return errors
 
 
