@@ -160,6 +160,22 @@ def test_the_gravity_fit_finds_the_plants_gravity_coefficients(plant) -> None:
     np.testing.assert_allclose(model[pick], true.to_vector()[pick], rtol=0.02)
 
 
+def test_the_gravity_fit_leaves_out_samples_near_a_pitch_stop() -> None:
+    # at a stop the raw torque holds the stop's reaction, not gravity: a sample within
+    # STOP_MARGIN of either stop adds nothing, one just outside adds g^2 cos^2 psi dt
+    p = Parameters().to_vector()
+    dt, inside, outside = 1e-3, 0.5 * R.STOP_MARGIN, 1.5 * R.STOP_MARGIN
+    for psi in (p[P.psi_min] + inside, p[P.psi_max] - inside):
+        cstate = np.zeros(R.STATE_SLOTS)
+        R._accumulate_gravity(psi, 0.1, p, cstate, dt)
+        assert not cstate[R.GRAVITY_SUMS:R.GRAVITY_SUMS + 5].any()
+    for psi in (p[P.psi_min] + outside, p[P.psi_max] - outside):
+        cstate = np.zeros(R.STATE_SLOTS)
+        R._accumulate_gravity(psi, 0.1, p, cstate, dt)
+        assert cstate[R.GRAVITY_SUMS] == pytest.approx(dt * (p[P.g] * np.cos(psi)) ** 2)
+        assert cstate[R.GRAVITY_SUMS + 4] == pytest.approx(-dt * p[P.g] * np.sin(psi) * 0.1)
+
+
 def test_without_the_gravity_fit_the_horizon_plans_on_the_nominal_model() -> None:
     design = CascadeRobustController(horizon=0.0, fit_gravity=False)
     ref = PaperReference()
