@@ -30,6 +30,7 @@ from twinrotor.folders import (
     FolderError,
     atomic_folder,
     check_out_folder,
+    lock_holder,
     read_manifest,
     remove_own,
     write_manifest,
@@ -579,3 +580,72 @@ def test_the_timing_report_block_by_block_equals_numpy_over_the_whole_log():
     assert report["measurements_lost"] == int(seq[-1] - seq[0] + 1) - len(np.unique(seq)) > 0
     assert math.isclose(report["latency_p99_s"],
                         np.percentile(rows[:, COLUMNS.index("latency")], 99), rel_tol=1e-3)
+
+
+# --- montecarlo --overwrite keeps the earlier study until a chunk is on disk ---------------
+
+def _study(out: Path, config=None, **kw):
+    from twinrotor.montecarlo import run_montecarlo
+
+    kw.setdefault("progress", False)
+    return run_montecarlo(config, runs=4, duration=0.5, after=0.2, chunk_size=2, plots=False,
+                          out_dir=out, **kw)
+
+
+def test_an_overwriting_study_stopped_before_its_first_chunk_puts_the_earlier_back(tmp_path):
+    out = tmp_path / "S"
+    _study(out, seed=1)
+    before = snapshot(out)
+
+    def stop(_line):
+        assert not (out / "runs.parquet").exists()  # set aside while the study starts
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _study(out, seed=2, overwrite=True, announce=stop)
+    assert snapshot(out) == before
+    assert siblings(out) == []
+
+
+def test_an_overwriting_study_holds_its_lock_and_drops_the_earlier_at_its_first_chunk(tmp_path):
+    out = tmp_path / "S"
+    _study(out, seed=1)
+    seen = []
+
+    def check(done):
+        holder = lock_holder(out)
+        seen.append((done, holder is not None and holder.ours,
+                     (out / "runs.parquet").exists(), siblings(out)))
+
+    result = _study(out, seed=2, overwrite=True, progress=check)
+    assert seen == [(2, True, False, []), (4, True, False, [])]
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "runs.parquet"), result.table)
+    assert read_manifest(out)["complete"] and not (out / LOCK).exists()
+
+
+def test_the_api_never_removes_the_study_config_it_reads(tmp_path):
+    out = tmp_path / "S"
+    _study(out, seed=1)
+    before = snapshot(out)
+    with pytest.raises(FolderError, match="which this command reads"):
+        _study(out, config=out / "config.toml", overwrite=True)
+    assert snapshot(out) == before
+
+
+def test_a_twin_killed_before_its_first_period_leaves_nothing_behind(tmp_path, run_config):
+    record = tmp_path / "twin.csv"
+    proc = _twin("--config", str(run_config), "--lockstep", "--record", str(record))
+    try:
+        _first_line(proc)  # serving: its hidden record file is open, locked, not published
+        assert wait_for(lambda: len(list(tmp_path.iterdir())) == 1, 10)
+        held = open_record(tmp_path / "twin.csv")  # a second record beside a live one
+        assert len(list(tmp_path.glob(".tmp-twin.csv.*"))) == 2  # the live one is kept
+        held.discard()
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    assert len(list(tmp_path.glob(".tmp-twin.csv.*"))) == 1  # left by the killed twin
+    later = open_record(record)  # the next record into that folder removes it
+    later.add(tuple(range(12)))
+    later.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["twin.csv"]

@@ -278,3 +278,25 @@ def test_env_config_refuses_hostile_values(kwargs, match):
 def test_env_config_of_a_wrong_type():
     with pytest.raises(ValueError, match="config must be an EnvConfig or None, got 5"):
         EnvConfig.from_kwargs(5)
+
+
+@pytest.mark.parametrize("value", ["1" * 30, "0", "100", "-5", "1e20"])
+def test_rt_priority_outside_linux_range_is_one_line(value, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--rig", "sim", "--duration", "0.01", "--rt-priority", value,
+              "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "expected an integer in 1..99" in err
+    assert "Traceback" not in err and len(err) < 300 and not (tmp_path / "r").exists()
+
+
+def test_running_out_of_memory_is_one_line(monkeypatch, capsys):
+    import twinrotor.cli.simulate as cli_simulate
+
+    def exhausted(args):
+        raise MemoryError
+
+    monkeypatch.setattr(cli_simulate, "_simulate", exhausted)
+    code = main(["simulate", "--no-plots"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "out of memory" in err[0]

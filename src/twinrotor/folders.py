@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import glob
 import json
 import os
 import shutil
@@ -60,6 +61,7 @@ __all__ = [
     "FolderError",
     "FolderLock",
     "LiveFolder",
+    "SetAside",
     "Staging",
     "atomic_folder",
     "check_out_folder",
@@ -374,6 +376,58 @@ def remove_own(folder: Path, manifest: dict) -> None:
                       key=lambda f: -f.count("/")):
         with contextlib.suppress(OSError):  # not empty: it holds something not ours
             (folder / rel).rmdir()
+
+
+class SetAside:
+    """An earlier run's files moved out of the way of a run written in place
+    (``montecarlo --overwrite``), kept until the new run has its first result.
+
+    The files its ``manifest`` lists are moved into a staging folder beside ``folder``
+    (with its marker: :func:`clean_stale` removes it only once this process is gone and
+    the grace period has passed); the folder's lock stays. :meth:`drop` removes them once
+    the new run has a result; :meth:`restore` puts them back, over what the new run wrote
+    (``written``, relative paths), if it ends before that.
+    """
+
+    def __init__(self, folder: Path, manifest: dict):
+        self.folder = Path(folder)
+        check_manifest(self.folder, manifest)
+        self.tmp = _stage(self.folder, "own")
+        self.moved: list[str] = []
+        try:
+            for rel in [*manifest["files"], MANIFEST]:
+                src = self.folder / rel
+                if rel.endswith("/") or not (src.is_symlink() or src.is_file()):
+                    continue
+                (self.tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.rename(src, self.tmp / rel)
+                self.moved.append(rel)
+            self.dirs = sorted((f for f in manifest["files"] if f.endswith("/")),
+                               key=lambda f: -f.count("/"))
+            for rel in self.dirs:
+                with contextlib.suppress(OSError):  # not empty: it holds something not ours
+                    (self.folder / rel).rmdir()
+        except BaseException:
+            self.restore()
+            raise
+
+    def drop(self) -> None:
+        """The new run has a result: remove the earlier run's files."""
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def restore(self, written=()) -> None:
+        """The new run ended without a result: remove what it wrote (``written``), put
+        the earlier run's files back."""
+        for rel in sorted(written, key=lambda f: -f.count("/")):
+            if rel in (LOCK, MANIFEST) or _outside(self.folder, rel):
+                continue
+            path = self.folder / rel
+            with contextlib.suppress(OSError):
+                path.rmdir() if rel.endswith("/") else path.unlink()
+        for rel in self.moved:
+            (self.folder / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(self.tmp / rel, self.folder / rel)
+        self.drop()
 
 
 def clean_stale(parent: Path, *, grace: float = STALE_AFTER_S) -> list[Path]:
@@ -728,6 +782,7 @@ class LiveFile:
                                       inputs=inputs)
         if self.replace:
             self._refuse_if_locked()
+        self._clean_stale(ours)
         fd, name = tempfile.mkstemp(prefix=f".tmp-{self.path.name}.", dir=self.path.parent)
         os.chmod(name, 0o666 & ~_umask())
         self.tmp = Path(name)
@@ -746,6 +801,20 @@ class LiveFile:
         except OSError:
             return False
         return True
+
+    def _clean_stale(self, ours) -> None:
+        """Remove hidden files of this name left by killed runs: never published (a
+        published file is renamed), no longer locked (its writer is gone) and ours."""
+        for tmp in self.path.parent.glob(f".tmp-{glob.escape(self.path.name)}.*"):
+            try:
+                fd = os.open(tmp, os.O_RDONLY)
+            except OSError:
+                continue
+            try:
+                if self._flock(fd) and ours(tmp):
+                    tmp.unlink(missing_ok=True)
+            finally:
+                os.close(fd)
 
     def _refuse_if_locked(self) -> None:
         fd = os.open(self.path, os.O_RDONLY)

@@ -63,6 +63,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as exc:
         print(f"twinrotor: error: {exc}", file=sys.stderr)
         return 2
+    except MemoryError:
+        print("twinrotor: error: out of memory; nothing more was written (ask for a shorter "
+              "run, fewer runs or --no-plots)", file=sys.stderr)
+        return 1
     except RuntimeError as exc:  # SimulationDiverged and friends
         print(f"twinrotor: error: {exc}", file=sys.stderr)
         return 1

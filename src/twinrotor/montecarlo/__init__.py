@@ -44,7 +44,15 @@ import numpy as np
 
 from twinrotor._checks import thread_count
 from twinrotor.config import ConfigError, SimulationConfig
-from twinrotor.folders import FolderError, FolderLock, check_out_folder, remove_own, write_manifest
+from twinrotor.folders import (
+    FolderError,
+    FolderLock,
+    SetAside,
+    check_out_folder,
+    input_files,
+    read_manifest,
+    write_manifest,
+)
 from twinrotor.simulation.run import resolve_config
 
 from . import engine
@@ -148,8 +156,10 @@ def _same_study(a: str, b: str) -> bool:
     return da == db
 
 
-def _prepare_out(out_dir: Path, overwrite: bool, resume: bool, study: str) -> dict | None:
-    """Check (and for --overwrite empty) ``out_dir``; the manifest resumed, or None."""
+def _prepare_out(out_dir: Path, overwrite: bool, resume: bool, study: str
+                 ) -> tuple[dict | None, SetAside | None]:
+    """Check ``out_dir``: the manifest resumed (or None) and, for --overwrite, the earlier
+    study's files set aside until the first chunk is on disk (or None)."""
     out_dir = Path(out_dir)
     manifest = check_out_folder(out_dir, overwrite=overwrite, resume=resume)
     if resume:
@@ -165,10 +175,8 @@ def _prepare_out(out_dir: Path, overwrite: bool, resume: bool, study: str) -> di
             raise FolderError(f"--resume: the study config differs from the one in "
                               f"{str(out_dir / 'config.toml')!r}; resume with that file "
                               "(--config) or start a new study")
-        return manifest
-    if manifest is not None:
-        remove_own(out_dir, manifest)
-    return None
+        return manifest, None
+    return None, SetAside(out_dir, manifest) if manifest is not None else None
 
 
 def _write_atomic(frame, path: Path) -> None:
@@ -253,6 +261,7 @@ def run_montecarlo(
     thread_count(threads)
     base, table = _study(config)
     cfg = resolve_config(base, duration=duration)
+    inputs = input_files(config if isinstance(config, str | Path) else None, cfg)
     settings = resolve_settings(
         table, runs=runs, seed=seed, uncertainty=uncertainty, distribution=distribution,
         uncertainty_per_parameter=per_parameter, initial_spread=initial_spread, band=band,
@@ -270,7 +279,7 @@ def run_montecarlo(
         client, owned = engine.connect(target)
     try:
         return _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite,
-                    resume, announce)
+                    resume, announce, inputs)
     finally:
         if owned:
             client.close()
@@ -340,7 +349,7 @@ def _warm_up(cfg: SimulationConfig, draws, every: int, threads: int | None, chun
 
 
 def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrite, resume,
-         announce=None) -> MonteCarloResult:
+         announce=None, inputs=()) -> MonteCarloResult:
     study = _study_toml(cfg, settings)
     if out_dir is None:
         if resume:
@@ -348,14 +357,15 @@ def _run(cfg, settings, client, threads, progress, out_dir, csv, plots, overwrit
         return _execute(cfg, settings, client, threads, progress, None, None, csv, plots,
                         announce=announce)
     out_dir = Path(out_dir)
-    check_out_folder(out_dir, overwrite=overwrite, resume=resume)  # before creating anything
+    check_out_folder(out_dir, overwrite=overwrite, resume=resume,  # before creating anything
+                     inputs=inputs)
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
         with FolderLock(out_dir):  # then again, holding the folder
-            manifest = _prepare_out(out_dir, overwrite, resume, study)
+            manifest, aside = _prepare_out(out_dir, overwrite, resume, study)
             return _execute(cfg, settings, client, threads, progress, out_dir, manifest, csv,
-                            plots, study, announce)
+                            plots, study, announce, aside)
     except BaseException:
         if created and not any(out_dir.iterdir()):
             out_dir.rmdir()
@@ -396,7 +406,24 @@ def _load_chunk(chunk_dir: Path, i: int):
 
 
 def _execute(cfg, settings, client, threads, progress, out_dir, manifest, csv, plots,
-             study: str = "", announce=None) -> MonteCarloResult:
+             study: str = "", announce=None, aside: SetAside | None = None
+             ) -> MonteCarloResult:
+    try:
+        result = _run_chunks(cfg, settings, client, threads, progress, out_dir, manifest, csv,
+                        plots, study, announce, aside)
+    except BaseException as exc:
+        if aside is None or not aside.tmp.exists():
+            raise
+        written = read_manifest(out_dir)  # no chunk on disk: the earlier study goes back
+        aside.restore(written["files"] if written else ())
+        if isinstance(exc, MonteCarloInterrupted):
+            exc.args = (f"{exc.args[0]}; the earlier study in {out_dir}/ was put back",)
+        raise
+    return result
+
+
+def _run_chunks(cfg, settings, client, threads, progress, out_dir, manifest, csv, plots,
+                study: str, announce, aside: SetAside | None) -> MonteCarloResult:
     import numba
     import pandas as pd
     from tqdm import tqdm
@@ -455,6 +482,9 @@ def _execute(cfg, settings, client, threads, progress, out_dir, manifest, csv, p
                 _save_atomic(out.errors, chunk_dir / f"errors-{i:04d}.npy")
                 _write_atomic(frames[i], chunk_dir / f"part-{i:04d}.parquet")
                 parts.append(chunk_dir / f"part-{i:04d}.parquet")
+                if aside is not None:  # a result on disk: the earlier study can go
+                    aside.drop()
+                    aside = None
             done += hi - lo
             bar.update(hi - lo)
             if callable(progress):

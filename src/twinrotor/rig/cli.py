@@ -18,6 +18,19 @@ def _is_loopback(host: str) -> bool:
         return host == "localhost"
 
 
+def _rt_priority(text: str) -> int:
+    """``--rt-priority``: a SCHED_FIFO priority, an integer in 1..99 (Linux's range)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer in 1..99, got {text[:20]!r}") from None
+    if not 1 <= value <= 99:
+        shown = text if len(text) <= 20 else f"{text[:8]}...({len(text)} digits)"
+        raise argparse.ArgumentTypeError(f"expected an integer in 1..99, got {shown}")
+    return value
+
+
 def _priority(value: int | None, who: str) -> None:
     """SCHED_FIFO at ``value`` if asked for (Linux, needs the privilege); else a warning."""
     if value is None:
@@ -44,7 +57,7 @@ def add_twin_parser(sub) -> None:
                    help="write what the twin applied (CSV), as it goes")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing --record FILE that a twin wrote")
-    p.add_argument("--rt-priority", type=int, metavar="P",
+    p.add_argument("--rt-priority", type=_rt_priority, metavar="P",
                    help="run under SCHED_FIFO priority P (1-99; Linux, privileged)")
     p.set_defaults(handler=_twin)
 
@@ -101,7 +114,7 @@ def add_run_parser(sub) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace an --out folder of an earlier run (once this run's first "
                         "period is on disk)")
-    p.add_argument("--rt-priority", type=int, metavar="P",
+    p.add_argument("--rt-priority", type=_rt_priority, metavar="P",
                    help="run under SCHED_FIFO priority P (1-99; Linux, privileged)")
     p.set_defaults(handler=_run)
 
