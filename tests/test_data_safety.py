@@ -407,11 +407,8 @@ def test_the_streamed_log_equals_the_log_written_at_once(earlier_run, run_config
     np.testing.assert_array_equal(rows[:, 0], np.arange(cfg.n_steps + 1) * cfg.dt)
     # the report, block by block, against numpy over the whole log
     timing = json.loads((earlier_run / "timing.json").read_text())
-    missed = rows[:, COLUMNS.index("missed")] > 0
-    runs = np.diff(np.flatnonzero(np.diff(np.concatenate(([0], missed, [0])))))[::2]
     seq = rows[:, COLUMNS.index("meas_seq")]
-    assert timing["periods"] == len(rows) and timing["overruns"] == int(missed.sum())
-    assert timing["max_consecutive_overruns"] == int(runs.max() if len(runs) else 0)
+    assert timing["periods"] == len(rows) and timing["mode"] == "lock-step"
     assert timing["measurements_lost"] == int(seq[-1] - seq[0] + 1) - len(np.unique(seq))
     assert math.isclose(timing["latency_p99_s"],
                         np.percentile(rows[:, COLUMNS.index("latency")], 99), rel_tol=2e-3)
@@ -569,14 +566,24 @@ def test_the_timing_report_block_by_block_equals_numpy_over_the_whole_log():
     rows[995:1012, COLUMNS.index("missed")] = 1.0  # the longest run, across three blocks
     rows[:, COLUMNS.index("latency")] = rng.lognormal(-8, 1, n)
     rows[:, COLUMNS.index("meas_seq")] = np.cumsum(rng.integers(0, 3, n)) + 100  # 2: one lost
+    rows[:, COLUMNS.index("bridged")] = rng.random(n) < 0.2
+    rows[2990:3030, COLUMNS.index("bridged")] = 1.0  # the longest gap, across two blocks
     stats = TimingStats(COLUMNS)
     for block in np.array_split(rows, [1, 7, 8, 1000, 1001, 3000]):
         stats.add(block, np.zeros(0))
     report = stats.report("completed", 0.001, {})
+
+    def longest_run(flags) -> int:
+        return max(len(run) for run in "".join("x" if f else " " for f in flags).split())
+
     missed = rows[:, COLUMNS.index("missed")] > 0
-    longest = max(len(run) for run in "".join("x" if m else " " for m in missed).split())
+    bridged = rows[:, COLUMNS.index("bridged")] > 0
     seq = rows[:, COLUMNS.index("meas_seq")]
-    assert report["overruns"] == missed.sum() and report["max_consecutive_overruns"] == longest
+    assert report["overruns"] == missed.sum()
+    assert report["max_consecutive_overruns"] == longest_run(missed)
+    assert report["bridged_periods"] == bridged.sum()
+    assert report["max_consecutive_bridged"] == longest_run(bridged) >= 40
+    assert report["longest_gap_s"] == pytest.approx(0.001 * (longest_run(bridged) + 1))
     assert report["measurements_lost"] == int(seq[-1] - seq[0] + 1) - len(np.unique(seq)) > 0
     assert math.isclose(report["latency_p99_s"],
                         np.percentile(rows[:, COLUMNS.index("latency")], 99), rel_tol=1e-3)

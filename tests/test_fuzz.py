@@ -45,8 +45,8 @@ KEYS = {
     "actuators": ["delay"],
     "disturbance": ["torque_psi", "torque_phi", "torque_std"],
     "estimator": ["kind", "cutoff", "accel_std", "use_gamma"],
-    "rig": ["u_max", "max_slew", "psi_min", "psi_max", "phi_min", "lost_periods",
-            "watchdog_periods", "timeout"],
+    "rig": ["u_max", "max_slew", "psi_min", "psi_max", "phi_min", "lost_after",
+            "watchdog_after", "timeout"],
     "output": ["record"],
     "montecarlo": ["runs", "seed"],
 }  # fmt: skip

@@ -55,7 +55,7 @@ torque_std = 0.0005
 [estimator]
 kind = "kalman"
 [rig]
-watchdog_periods = 5
+watchdog_after = 0.05
 """
 
 
@@ -131,7 +131,7 @@ def twin_state():
     """An in-process real-time twin (no clock running: packets are handed to it)."""
     cfg = from_dict(tomllib.loads(CONFIG))
     sock = bind_socket("127.0.0.1", 0)
-    yield lambda: TwinState(cfg, sock, lockstep=False, watchdog_periods=5)
+    yield lambda: TwinState(cfg, sock, lockstep=False, watchdog_after=0.005)
     sock.close()
 
 
@@ -304,7 +304,7 @@ def test_bad_and_replayed_measurements_are_counted_and_ignored_by_the_runner():
     fake.close()
 
 
-def test_twin_killed_mid_run_stops_the_runner_within_3_periods(tmp_path, config):
+def test_twin_killed_mid_run_stops_the_runner_within_lost_after(tmp_path, config):
     twin = Twin(config)
     out = tmp_path / "out"
     runner = subprocess.Popen(_cli("run", "--rig", twin.url, "--config", str(config),
@@ -320,8 +320,13 @@ def test_twin_killed_mid_run_stops_the_runner_within_3_periods(tmp_path, config)
     log = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
     seq, wall = log["meas_seq"], log["wall"]
     last_new = int(np.flatnonzero(seq == seq[-1])[0])
-    assert wall[-1] - wall[last_new] < 3 * 0.01  # stopped within 3 periods of silence
-    assert "rig lost" in json.loads((out / "timing.json").read_text())["reason"]
+    # silence is bridged by the estimator's prediction, then stopped at [rig] lost_after
+    # (0.05 s by default) of wall time: the last period logged is within it
+    assert 0.05 - 0.02 <= wall[-1] - wall[last_new] <= 0.05
+    assert np.all(log["bridged"][last_new + 1:] == 1.0) and log["bridged"][last_new] == 0.0
+    report = json.loads((out / "timing.json").read_text())
+    assert "rig lost" in report["reason"] and report["mode"] == "real-time"
+    assert report["bridged_periods"] >= len(seq) - last_new - 1
 
 
 def test_runner_killed_the_twin_applies_0V_within_its_watchdog(tmp_path, config):
@@ -347,12 +352,16 @@ def test_runner_killed_the_twin_applies_0V_within_its_watchdog(tmp_path, config)
     summary = twin.stop()
     rows = np.genfromtxt(record, delimiter=",", names=True)
     last_cmd = int(np.flatnonzero(rows["cmd_seq"] == rows["cmd_seq"][-1])[0])
-    watchdog = 5
-    after = slice(last_cmd + watchdog, None)
+    first_trip = last_cmd + int(np.flatnonzero(rows["watchdog"][last_cmd:] == 1.0)[0])
+    # the watchdog is a wall time ([rig] watchdog_after = 0.05 s): the plant's clock
+    # follows the wall clock, within the twin's worst lateness
+    gap = rows["t"][first_trip] - rows["t"][last_cmd]
+    assert 0.05 - 0.01 <= gap <= 0.05 + 0.01 + rows["late"].max(), gap
+    after = slice(first_trip, None)
     assert len(rows["u_m"][after]) > 10
     assert np.all(rows["u_m"][after] == 0.0) and np.all(rows["u_t"][after] == 0.0)
     assert np.all(rows["watchdog"][after] == 1.0)
-    assert np.all(rows["watchdog"][last_cmd:last_cmd + watchdog] == 0.0)
+    assert np.all(rows["watchdog"][last_cmd:first_trip] == 0.0)
     assert np.any(rows["u_m"][:last_cmd] != 0.0)
     assert summary["watchdog_periods_at_0V"] >= len(rows["u_m"][after])
 

@@ -77,7 +77,7 @@ class LockstepTwin:
     def __init__(self, cfg) -> None:
         self.sock = bind_socket("127.0.0.1", 0)
         self.record = MemoryRecord()
-        self.twin = Twin(cfg, self.sock, lockstep=True, watchdog_periods=5, record=self.record)
+        self.twin = Twin(cfg, self.sock, lockstep=True, watchdog_after=0.005, record=self.record)
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
 

@@ -161,10 +161,16 @@ class RigTable:
                                          "rad")] = None
     phi_max: Annotated[float | None, key("soft yaw limit (default: 0.05 rad inside the stop)",
                                          "rad")] = None
-    lost_periods: Annotated[int, key("stop after this many periods without a measurement",
-                                     ge=1)] = 3
-    watchdog_periods: Annotated[int, key("twin: 0 V after this many periods without a "
-                                         "command", ge=1)] = 5
+    lost_after: Annotated[float, key(
+        "real time: stop (0 V) when the newest measurement is older than this; shorter "
+        "gaps are bridged by the rate estimator's prediction", "s", gt=0)] = 0.05
+    watchdog_after: Annotated[float, key("twin: 0 V when no command has arrived for this "
+                                         "long", "s", gt=0)] = 0.05
+    lost_periods: Annotated[int | None, key(
+        "deprecated (a number of periods >= 1): lost_after = lost_periods * dt")] = None
+    watchdog_periods: Annotated[int | None, key(
+        "deprecated (a number of periods >= 1): watchdog_after = watchdog_periods * dt"
+    )] = None
     timeout: Annotated[float, key("lock-step: longest wait for the rig's answer", "s",
                                   gt=0)] = 1.0
     encoder_counts_psi: Annotated[int, key(

@@ -45,7 +45,7 @@ def add_twin_parser(sub) -> None:
     p = sub.add_parser("twin", help="a virtual rig speaking the UDP protocol",
                        description="Serve the compiled plant (sensors, delay, disturbances of "
                        "the config; the encoders and noise [rig] declares) over UDP; 0 V "
-                       "after [rig] watchdog_periods without a command. Prints a JSON "
+                       "after [rig] watchdog_after s without a command. Prints a JSON "
                        "summary when stopped (Ctrl-C / SIGTERM).")
     p.add_argument("--port", type=int, required=True, help="UDP port (0: any free one)")
     p.add_argument("--host", help=f"address to bind (default {LOOPBACK}; anything else is "
@@ -72,7 +72,7 @@ def _twin(args: argparse.Namespace) -> int:
     from twinrotor.simulation.run import resolve_config
 
     cfg = resolve_config(args.config)
-    safety = load_rig_settings(args.config, cfg.params)
+    safety = load_rig_settings(args.config, cfg.params, cfg.dt)
     if safety.tacho_scale != 1.0:
         raise ConfigError(f"[rig] tacho_scale = {safety.tacho_scale!r}: the twin sends the "
                           "rotor speeds in rad/s; give it a config with tacho_scale = 1")
@@ -90,7 +90,7 @@ def _twin(args: argparse.Namespace) -> int:
     with terminate_as_interrupt():
         _priority(args.rt_priority, "twin")
         return serve(cfg, host, args.port, lockstep=args.lockstep,
-                     watchdog_periods=safety.watchdog_periods, record=record)
+                     watchdog_after=safety.watchdog_after, record=record)
 
 
 def add_run_parser(sub) -> None:
@@ -98,7 +98,8 @@ def add_run_parser(sub) -> None:
                        description="Fixed-rate control loop against a rig (udp://HOST:PORT "
                        "or 'sim' for the in-process plant); writes trajectory.csv (with "
                        "timing columns, as the run goes), timing.json and config.toml.")
-    p.add_argument("--rig", required=True, help="udp://HOST:PORT or sim")
+    p.add_argument("--rig", required=True, help="udp://HOST:PORT, or sim: the config's plant "
+                   "in this process, in lock-step (as fast as it computes, not real time)")
     p.add_argument("--config", type=Path, help="TOML configuration ([estimator], [rig], ...)")
     p.add_argument("--experiment", type=Path, metavar="DIR",
                    help="play the identification experiment 'twinrotor experiment NAME --out "
@@ -157,6 +158,18 @@ def _announce_experiment(path: Path, cfg, safety) -> None:
     sys.stdout.flush()
 
 
+def _timing_line(report: dict, cfg) -> str:
+    """The final line's account of the run's timing (in lock-step: none, the rig paces it)."""
+    head = f"{report['periods']} periods at {1 / cfg.dt:g} Hz"
+    if report.get("mode") == "lock-step":
+        return (f"{head} in lock-step (estimator {cfg.options.estimator!r}), "
+                f"packets {report['packets']}")
+    return (f"{head} in real time (estimator {cfg.options.estimator!r}), jitter p99 "
+            f"{1e3 * report['jitter_p99_s']:.3f} ms, overruns {report['overruns']}, "
+            f"bridged {report['bridged_periods']} (longest gap "
+            f"{1e3 * report['longest_gap_s']:.0f} ms), packets {report['packets']}")
+
+
 def _run(args: argparse.Namespace) -> int:
     from twinrotor.cli._common import terminate_as_interrupt
     from twinrotor.folders import check_out_folder, input_files
@@ -179,7 +192,7 @@ def _run(args: argparse.Namespace) -> int:
               "over the loop overruns its period; set horizon = 0 in [controller.predictive] "
               "on a rig",
               file=sys.stderr)
-    safety = load_rig_settings(config, cfg.params)
+    safety = load_rig_settings(config, cfg.params, cfg.dt)
     inputs = input_files(config, cfg)
     # before the rig is opened; the run checks again, holding the folder's lock, and an
     # earlier run's files go only once this run's first period is on disk
@@ -203,10 +216,7 @@ def _run(args: argparse.Namespace) -> int:
         report = run(rig, cfg, safety, args.out,
                      on_start=lambda: print("twinrotor run: started", flush=True),
                      sensors=sensors, checks=checks, overwrite=args.overwrite, inputs=inputs)
-    print(f"twinrotor run: {report['periods']} periods at {1 / cfg.dt:g} Hz "
-          f"(estimator {cfg.options.estimator!r}), jitter p99 "
-          f"{1e3 * report['jitter_p99_s']:.3f} ms, overruns {report['overruns']}, "
-          f"packets {report['packets']}; files in {args.out}/")
+    print(f"twinrotor run: {_timing_line(report, cfg)}; files in {args.out}/")
     if cfg.options.estimator == "kalman" and uses_rates(cfg):
         print(f"twinrotor run: angle sensors: {sensors.describe()}")
     return 0

@@ -98,27 +98,20 @@ class TimingStats:
     def __init__(self, columns: Sequence[str]) -> None:
         self.col = {name: i for i, name in enumerate(columns)}
         self.n = 0
-        self.overruns = 0
-        self.run = 0  # current run of consecutive overruns
-        self.longest = 0
+        self.missed = _Runs()  # overruns
         self.jitter = Histogram()
         self.latency = Histogram()
         self.first_seq = self.last_seq = math.nan
         self.distinct = 0
+        self.bridged = _Runs()
 
     def add(self, rows: np.ndarray, jitter: np.ndarray) -> None:
         if not len(rows):
             return
-        missed = rows[:, self.col["missed"]] > 0
         self.n += len(rows)
-        self.overruns += int(missed.sum())
-        edges = np.diff(np.concatenate(([0], missed.view(np.int8), [0])))
-        lengths = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)  # runs of overruns
-        if len(lengths) and missed[0]:
-            lengths[0] += self.run  # the run the previous block ended with goes on
-        if len(lengths):
-            self.longest = max(self.longest, int(lengths.max()))
-        self.run = int(lengths[-1]) if missed[-1] else 0
+        self.missed.add(rows[:, self.col["missed"]] > 0)
+        if "bridged" in self.col:
+            self.bridged.add(rows[:, self.col["bridged"]] > 0)
         self.jitter.add(jitter)
         self.latency.add(rows[:, self.col["latency"]])
         seq = rows[:, self.col["meas_seq"]]
@@ -129,20 +122,46 @@ class TimingStats:
         self.distinct += int(np.count_nonzero(seq != previous))
         self.last_seq = float(seq[-1])
 
-    def report(self, reason: str, dt: float, packets: dict) -> dict:
+    def report(self, reason: str, dt: float, packets: dict, *, lockstep: bool = False) -> dict:
+        """The report; in lock-step (the rig paces the loop) without the real-time
+        figures, which mean nothing there."""
         expected = int(self.last_seq - self.first_seq + 1) if self.n else 0
+        if lockstep:
+            return {"reason": reason, "mode": "lock-step", "periods": int(self.n), "dt_s": dt,
+                    "latency_p99_s": self.latency.percentile(99),
+                    "measurements_lost": max(expected - self.distinct, 0), "packets": packets}
         return {
-            "reason": reason, "periods": int(self.n), "dt_s": dt,
+            "reason": reason, "mode": "real-time", "periods": int(self.n), "dt_s": dt,
             "jitter_p50_s": self.jitter.percentile(50),
             "jitter_p99_s": self.jitter.percentile(99),
             "jitter_max_s": self.jitter.max,
-            "overruns": self.overruns,
-            "overrun_fraction": self.overruns / self.n if self.n else 0.0,
-            "max_consecutive_overruns": self.longest,
+            "overruns": self.missed.total,
+            "overrun_fraction": self.missed.total / self.n if self.n else 0.0,
+            "max_consecutive_overruns": self.missed.longest,
             "latency_p99_s": self.latency.percentile(99),
+            "bridged_periods": self.bridged.total,
+            "max_consecutive_bridged": self.bridged.longest,
+            "longest_gap_s": (self.bridged.longest + 1) * dt if self.bridged.total else dt,
             "measurements_lost": max(expected - self.distinct, 0),
             "packets": packets,
         }  # fmt: skip
+
+
+class _Runs:
+    """Count and longest run of True in a boolean series given block by block."""
+
+    def __init__(self) -> None:
+        self.total = self.longest = self.current = 0
+
+    def add(self, flags: np.ndarray) -> None:
+        self.total += int(flags.sum())
+        edges = np.diff(np.concatenate(([0], flags.view(np.int8), [0])))
+        lengths = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+        if len(lengths) and flags[0]:
+            lengths[0] += self.current  # the run the previous block ended with goes on
+        if len(lengths):
+            self.longest = max(self.longest, int(lengths.max()))
+        self.current = int(lengths[-1]) if flags[-1] else 0
 
 
 class LogWriter:

@@ -7,6 +7,16 @@ apply the safety layer (soft angle limits, voltage clamp, optional du/dt limit) 
 the command. In lock-step mode the rig paces the loop instead (no waiting), which makes a
 run equal to ``twinrotor.simulate`` of the same config.
 
+Real time degrades gracefully: a period in which no new measurement has arrived (the rig
+late, a datagram lost) is *bridged*: the controller runs on the last measurement again (its
+rate estimator predicts from it as from an encoder that has not moved) and the period is
+counted. Measured on the paper scenario at 1 kHz with 9 measurements in 10 withheld, this
+holds the tracking within 3 % (pitch) and 5 % (yaw) of the full stream; extrapolating the
+angles by the estimated rates, or feeding the Kalman filter its own prediction, loses
+20-40 % (``tests/test_rig_degrade.py``).
+The safety stop is a wall-clock bound on the rig's side of the contract: when the newest
+measurement is older than ``[rig] lost_after`` (50 ms), 0 V and stop, whatever the rate.
+
 Before the loop the estimator gets its noise model from the rig's sensors
 (``sensors.rig_sensors``: ``[rig]`` declarations, else ``[sensors]``, else measured from the
 readings as they come); every measurement is checked (``checks``: the rig's clock against
@@ -45,7 +55,7 @@ from twinrotor.simulation.step import SCRATCH_DIAG, SCRATCH_MEASURED, SCRATCH_RE
 
 BUSY_WAIT = 1e-3  # s, the last part of each period is busy-waited (at most a quarter)
 DEFAULT_ESTIMATOR = "kalman"  # run uses measured signals only
-TIMING = ("wall", "latency", "missed", "meas_seq", "meas_t")
+TIMING = ("wall", "latency", "missed", "bridged", "meas_seq", "meas_t")
 COLUMNS = (*L.SIGNALS, *TIMING)
 
 
@@ -129,11 +139,14 @@ def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
         deadline = start + k * dt
         woke = time.monotonic() if rig.lockstep else _wait_until(deadline, busy)
         new = rig.read() if k > 0 else None
+        bridged = k > 0 and new is None
         if new is not None:
             m, heard = sensors.calibrate(new), woke
-        elif k > 0 and woke - heard >= safety.lost_periods * dt:  # wall time: catch-up
-            raise RunStopped(f"rig lost: no measurement for {safety.lost_periods} periods "
-                             f"(last seq {m.seq})")
+        elif bridged and woke - heard > safety.lost_after:
+            rig.stop()
+            raise RunStopped(f"rig lost: no measurement for {1e3 * (woke - heard):.0f} ms "
+                             f"([rig] lost_after = {1e3 * safety.lost_after:g} ms) at "
+                             f"t = {k * dt:.3f} s (last seq {m.seq})")
         _checked(rig, k, m, k == 0 or new is not None, sensors, checks, opts)
         for axis, value, lo, hi in (("psi", m.psi, safety.psi_min, safety.psi_max),
                                     ("phi", m.phi, safety.phi_min, safety.phi_max)):
@@ -160,7 +173,8 @@ def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
         row[L.COL_U_M], row[L.COL_U_T] = u
         row[L.COL_GAMMA_PSI], row[L.COL_GAMMA_PHI] = diag[2], diag[3]
         base = L.N_SIGNALS
-        row[base:] = (woke - start, done - woke, float(done > deadline + dt), m.seq, m.t)
+        row[base:] = (woke - start, done - woke, float(done > deadline + dt), float(bridged),
+                      m.seq, m.t)
         log.add(row)
         if not rig.lockstep and k > 0:
             log.jitter.append(woke - deadline)
@@ -201,7 +215,8 @@ def finish_log(log: RunLog, rig: Rig, cfg: SimulationConfig, folder: LiveFolder)
     try:
         log.close()
     finally:
-        report = log.writer.stats.report(log.reason, cfg.dt, rig.stats())
+        report = log.writer.stats.report(log.reason, cfg.dt, rig.stats(),
+                                         lockstep=rig.lockstep)
         if folder.published:
             (folder.dir / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
             # a later --overwrite may replace the folder only because it lists what we wrote

@@ -3,6 +3,7 @@ watchdog."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,8 +24,8 @@ class RigSettings:
     psi_max: float
     phi_min: float
     phi_max: float
-    lost_periods: int  # stop after this many periods without a measurement
-    watchdog_periods: int  # twin: 0 V after this many periods without a command
+    lost_after: float  # s, real time: stop when the newest measurement is older
+    watchdog_after: float  # s, twin: 0 V when no command has arrived for this long
     timeout: float  # s, lock-step: longest wait for an answer
     encoder_counts_psi: int = 0  # counts per revolution (0: not declared)
     encoder_counts_phi: int = 0
@@ -39,8 +40,23 @@ def _or(value: float | None, default: float) -> float:
     return default if value is None else value
 
 
-def rig_settings(table: dict[str, Any] | RigTable, params: Parameters) -> RigSettings:
-    """Validate a [rig] table against the plant (limits inside the stops, clamp <= u_max)."""
+def _seconds(rig: RigTable, name: str, dt: float | None) -> float:
+    """``lost_after`` / ``watchdog_after``, or the deprecated ``*_periods`` times ``dt``."""
+    periods = getattr(rig, f"{name}_periods")
+    if periods is None:
+        return getattr(rig, f"{name}_after")
+    if periods < 1:
+        raise ConfigError(f"[rig] {name}_periods = {periods!r} must be at least 1")
+    seconds = periods * (dt if dt is not None else 1e-3)
+    warnings.warn(f"[rig] {name}_periods is deprecated: the bound is a wall time now; "
+                  f"write {name}_after = {seconds:g} (s)", FutureWarning, stacklevel=4)
+    return seconds
+
+
+def rig_settings(table: dict[str, Any] | RigTable, params: Parameters,
+                 dt: float | None = None) -> RigSettings:
+    """Validate a [rig] table against the plant (limits inside the stops, clamp <= u_max);
+    ``dt``, the loop's period, converts the deprecated ``*_periods`` keys to seconds."""
     rig = table if isinstance(table, RigTable) else validate_table("rig", RigTable, table)
     s = RigSettings(
         u_max=_or(rig.u_max, params.u_max),
@@ -49,8 +65,8 @@ def rig_settings(table: dict[str, Any] | RigTable, params: Parameters) -> RigSet
         psi_max=_or(rig.psi_max, params.psi_max - SOFT_MARGIN),
         phi_min=_or(rig.phi_min, params.phi_min + SOFT_MARGIN),
         phi_max=_or(rig.phi_max, params.phi_max - SOFT_MARGIN),
-        lost_periods=rig.lost_periods,
-        watchdog_periods=rig.watchdog_periods,
+        lost_after=_seconds(rig, "lost", dt),
+        watchdog_after=_seconds(rig, "watchdog", dt),
         timeout=rig.timeout,
         encoder_counts_psi=rig.encoder_counts_psi,
         encoder_counts_phi=rig.encoder_counts_phi,
@@ -60,6 +76,10 @@ def rig_settings(table: dict[str, Any] | RigTable, params: Parameters) -> RigSet
         initial_tolerance=rig.initial_tolerance,
         lock_tolerance=rig.lock_tolerance,
     )
+    for name in ("lost_after", "watchdog_after"):
+        if dt is not None and getattr(s, name) < 2 * dt:
+            raise ConfigError(f"[rig] {name} = {getattr(s, name):g} s must be at least two "
+                              f"periods (2 dt = {2 * dt:g} s)")
     if not 0 < s.u_max <= params.u_max:
         raise ConfigError(f"[rig] u_max = {s.u_max!r} V must be in (0, {params.u_max}]")
     for axis, lo, hi, stop_lo, stop_hi in (
@@ -74,9 +94,9 @@ def rig_settings(table: dict[str, Any] | RigTable, params: Parameters) -> RigSet
     return s
 
 
-def load_rig_settings(path, params: Parameters) -> RigSettings:
+def load_rig_settings(path, params: Parameters, dt: float | None = None) -> RigSettings:
     table = read_toml(path).get("rig", {}) if path is not None else {}
     try:
-        return rig_settings(table, params)
+        return rig_settings(table, params, dt)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}" if path else str(exc)) from None

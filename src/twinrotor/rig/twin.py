@@ -3,7 +3,7 @@
 It advances the compiled plant (``kernels.VirtualPlant``: the simulator's own
 ``sense``, ``delay_and_saturate`` and ``record_and_advance``) one period per command
 (lock-step) or one period per ``dt`` of wall-clock time (real-time), and has a rig's
-own protection: 0 V when no command has arrived for ``watchdog_periods`` periods.
+own protection: 0 V when no command has arrived for ``watchdog_after`` s of wall time.
 Commands follow the rules of ``protocol`` (a replayed, late or far-ahead seq is dropped
 and counted, never applied); the voltages are saturated at +-u_max by the actuators.
 
@@ -106,11 +106,11 @@ class Twin:
     """The virtual rig's state: plant, counters, the record of what it applied."""
 
     def __init__(self, cfg: SimulationConfig, sock: socket.socket, *, lockstep: bool,
-                 watchdog_periods: int, record: Record | None = None) -> None:
+                 watchdog_after: float, record: Record | None = None) -> None:
         self.cfg = cfg
         self.sock = sock
         self.lockstep = lockstep
-        self.watchdog_periods = watchdog_periods
+        self.watchdog_after = watchdog_after
         self.plant = VirtualPlant(cfg)
         self.drops: Counter = Counter()
         self.received = 0
@@ -118,7 +118,7 @@ class Twin:
         self.peer = None
         self.command = (0.0, 0.0)
         self.cmd_seq = -1
-        self.cmd_period = 0  # period in which the latest command arrived
+        self.cmd_time = time.monotonic()  # when the latest command arrived
         self.watchdog_trips = 0
         self.max_late = 0.0
         self.record = record
@@ -164,7 +164,7 @@ class Twin:
             self._send()
             return
         self.command = (cmd.u_m, cmd.u_t)
-        self.cmd_period = self.plant.k
+        self.cmd_time = time.monotonic()
 
     def drain(self) -> None:
         for _ in range(MAX_DRAIN):
@@ -192,6 +192,7 @@ class Twin:
             data, addr = self.sock.recvfrom(COMMAND.size + 1)
             self.handle(data, addr)
         self.sock.setblocking(False)
+        self.cmd_time = time.monotonic()
         dt = self.cfg.dt
         start = time.monotonic()
         while True:
@@ -205,7 +206,7 @@ class Twin:
                     self.drain()
             late = time.monotonic() - deadline
             self.max_late = max(self.max_late, late)
-            tripped = self.plant.k - self.cmd_period >= self.watchdog_periods
+            tripped = time.monotonic() - self.cmd_time >= self.watchdog_after
             if tripped:
                 self.watchdog_trips += 1
             u = (0.0, 0.0) if tripped else self.command
@@ -222,7 +223,7 @@ class Twin:
 
 
 def serve(cfg: SimulationConfig, host: str, port: int, *, lockstep: bool,
-          watchdog_periods: int, record: Record | Path | None) -> int:
+          watchdog_after: float, record: Record | Path | None) -> int:
     """Run the twin until interrupted (SIGINT/SIGTERM); print a JSON summary at exit.
 
     ``record``: a :class:`Record` (:func:`open_record`) or a path of a new file."""
@@ -234,7 +235,7 @@ def serve(cfg: SimulationConfig, host: str, port: int, *, lockstep: bool,
         if record is not None:
             record.discard()
         raise
-    twin = Twin(cfg, sock, lockstep=lockstep, watchdog_periods=watchdog_periods,
+    twin = Twin(cfg, sock, lockstep=lockstep, watchdog_after=watchdog_after,
                 record=record)
     mode = "lock-step" if lockstep else f"real-time at {1 / cfg.dt:g} Hz"
     try:  # a SIGTERM right after the line below still ends the twin cleanly
