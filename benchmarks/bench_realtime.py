@@ -81,6 +81,8 @@ def bench(rate: float, estimator: str, duration: float, folder: Path,
     timing = json.loads((out / "timing.json").read_text())
     rows = np.genfromtxt(record, delimiter=",", names=True)
     rows = rows[rows["t"] < duration]  # the twin goes on at 0 V once the run has ended
+    twin_summary["watchdog_periods_in_run"] = int(rows["watchdog"].sum())
+    twin_summary["late_periods_in_run"] = int(np.sum(rows["late"] > 1.0 / rate))
     ref = tr.PaperReference().evaluate(rows["t"])
     real = {"psi": rms_after(rows["t"], rows["psi"] - ref[:, 0]),
             "phi": rms_after(rows["t"], rows["phi"] - ref[:, 1])}
@@ -136,8 +138,9 @@ def _bench_all(args, results) -> None:
                   f"{1e3 * t['jitter_p99_s']:.3f}/{1e3 * t['jitter_max_s']:.3f} ms, "
                   f"bridged {t['bridged_periods']} (longest gap "
                   f"{1e3 * t['longest_gap_s']:.0f} ms), lost {t['measurements_lost']}, "
-                  f"packets {t['packets']}; twin: {w['watchdog_periods_at_0V']} periods at "
-                  f"0 V, worst lateness {1e3 * w['max_late_s']:.1f} ms")
+                  f"packets {t['packets']}; twin during the run: {w['watchdog_periods_in_run']} "
+                  f"periods at 0 V (watchdog), {w['late_periods_in_run']} more than a period "
+                  f"late, worst {1e3 * w['max_late_s']:.1f} ms")
             for axis in ("psi", "phi"):
                 real = r["rms_after_10s_real_time"][axis]
                 print(f"    max |e_{axis}| after 10 s: real time "
