@@ -95,6 +95,28 @@ def test_a_study_too_big_for_memory_is_refused_with_its_estimate(tmp_path, capsy
     assert not out.exists()
 
 
+@pytest.mark.parametrize("runs", [10**6, 10**8, 10**10])
+def test_the_runs_a_refusal_says_fit_do_fit(runs):
+    """The advice is a study that passes: that many runs, chunked in the same share, fit
+    the same memory; 10 % more do not."""
+    import re
+
+    from twinrotor.montecarlo import engine
+
+    memory, rows = 4 * 2**30, 601
+    chunk = engine.default_chunk(runs, 2, local=True)
+    with pytest.raises(ValueError, match="runs fit") as exc:
+        limits.check_study(runs, rows, chunk, 400.0, None, memory=memory)
+    fit = int(re.search(r"about (\d+) runs fit", str(exc.value)).group(1))
+    assert fit >= 1000
+    limits.check_study(fit, rows, engine.default_chunk(fit, 2, local=True), 400.0, None,
+                       memory=memory)  # the advice keeps half of it free
+    with pytest.raises(ValueError):
+        more = 3 * fit
+        limits.check_study(more, rows, engine.default_chunk(more, 2, local=True), 400.0,
+                           None, memory=memory)
+
+
 def test_study_estimate_against_its_parts():
     # 1000 runs of 601 samples: the float32 errors alone are 1000 * 601 * 2 * 4 bytes
     needs = limits.study_needs(1000, 601, 100, plots=False)

@@ -166,10 +166,14 @@ def check_study(runs: int, rows: int, chunk: int, duration: float, out: Path | N
     what = f"{runs} runs of {duration:g} s keeping {rows} envelope samples each"
     per_run = STUDY_RUN_BYTES + rows * STUDY_SAMPLE_BYTES
     if memory is not None and needs.memory > memory:
-        fit = max(0, (memory // 2 - BASE_MEMORY - chunk * rows * ROW_BYTES) // per_run)
+        # fewer runs come in chunks as much smaller: the same share of the runs per chunk
+        per_run_chunked = per_run + chunk / runs * rows * ROW_BYTES
+        fit = int(max(0, memory // 2 - BASE_MEMORY) // per_run_chunked)
+        advice = (f"about {fit} runs fit (--runs), or keep fewer samples" if fit >= 1 else
+                  "not one run fits: keep fewer samples")
         raise ValueError(f"{what} need about {_size(needs.memory)} of memory, "
-                         f"{_size(memory)} available: about {fit} runs fit (--runs), or keep "
-                         "fewer samples ([montecarlo] envelope_points)")
+                         f"{_size(memory)} available: {advice} ([montecarlo] "
+                         "envelope_points)")
     if out is not None and disk is not None and needs.disk > disk:
         raise ValueError(f"{what} need about {_size(needs.disk)} on disk, {_size(disk)} free "
                          f"for {out}: fewer runs (--runs) or fewer envelope samples "
