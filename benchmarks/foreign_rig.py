@@ -1,0 +1,301 @@
+"""The documented rig workflow (docs/on-your-rig.md) against a TRMS twinrotor did not write.
+
+The rig is ``tests/foreign_rigs.py``: the Feedback 33-220 manual's model (first-order
+rotor lags through static curves, a*w^2 + b*w thrust, a polynomial cable, the manual's
+lead-lag cross reaction, centrifugal and gyroscopic pitch torques), served over UDP in
+lock-step with 4096-count encoders and 1 rad/s tacho noise. Everything twinrotor does here
+goes through its command line, as a rig user would:
+
+1. ``twinrotor experiment NAME --out exp/NAME`` for the six experiments; the rig's
+   ``[rig]`` table appended to each run.toml, ``[initial] psi`` set to where this beam
+   hangs for the experiments that start hanging;
+2. the server started with the experiment's pin (``[model] lock``), start (``[initial]``)
+   and period (``[simulation] dt``); ``twinrotor run --experiment exp/NAME --rig
+   udp://127.0.0.1:PORT --lockstep --out logs/NAME``;
+3. ``twinrotor identify --data logs/*/trajectory.csv --out id --structure`` (exit code,
+   per-stage verdicts and VAF); when it is not good, once more with ``--accept-poor-fit``
+   so that a controller model exists;
+4. the paper's scenario (30 s, 1 kHz, Kalman rates) with ``cascade``, ``cascade-robust``
+   and ``lqr`` built on the identified model, run in lock-step against the server with
+   both axes free; the errors after 10 s and 20 s from the server's true state.
+
+    PYTHONPATH=src python benchmarks/foreign_rig.py [--variant manual|deadzone]
+        [--work DIR] [--skip-closed-loop]
+
+Prints one table and writes ``benchmarks/results/foreign_rig_<variant>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+
+ROOT = Path(__file__).resolve().parents[1]
+SERVER = ROOT / "tests" / "foreign_rigs.py"
+EXPERIMENTS = ("rotors", "pitch-swing", "pitch-thrust", "yaw", "yaw-free", "coupled")
+HANGING = ("pitch-thrust", "yaw-free", "coupled")
+RIG_TABLE = """
+[rig]
+encoder_counts_psi = 4096
+encoder_counts_phi = 4096
+tacho_scale = 1.0
+"""
+CONTROLLERS = {
+    "cascade": None,
+    "cascade-robust": ROOT / "configs" / "cascade-robust.toml",
+    "lqr": ROOT / "configs" / "lqr.toml",
+}
+
+
+def sh(args, *, timeout: float, cwd: Path) -> tuple[int, str, str, float]:
+    """``python -m twinrotor ARGS`` with a time bound: (exit code, stdout, stderr, s)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    t0 = time.monotonic()
+    try:
+        r = subprocess.run([sys.executable, "-m", "twinrotor", *args], cwd=cwd, env=env,
+                           capture_output=True, text=True, timeout=timeout,
+                           stdin=subprocess.DEVNULL)
+        return r.returncode, r.stdout, r.stderr, time.monotonic() - t0
+    except subprocess.TimeoutExpired as e:
+        return -9, str(e.stdout or ""), f"timed out after {timeout} s", time.monotonic() - t0
+
+
+class Server:
+    """The foreign rig's server as a subprocess, bounded by periods and wall time."""
+
+    def __init__(self, *, variant: str, lock: str, psi0: float, phi0: float, dt: float,
+                 periods: int, seed: int, record: Path, max_seconds: float) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, str(SERVER), "--variant", variant, "--lock", lock,
+             "--psi0", repr(psi0), "--phi0", repr(phi0), "--dt", repr(dt),
+             "--seed", str(seed), "--max-periods", str(periods),
+             "--max-seconds", repr(max_seconds), "--record", str(record)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError("foreign rig did not start: " + self.proc.stderr.read())
+        self.port = json.loads(line)["port"]
+
+    def close(self, timeout: float = 30.0) -> dict:
+        try:
+            out, _ = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        lines = [x for x in out.splitlines() if x.strip()]
+        return json.loads(lines[-1]) if lines else {}
+
+
+def set_initial_psi(text: str, psi: float) -> str:
+    """run.toml with ``[initial] psi`` replaced (the beam hangs elsewhere than -0.62)."""
+    head, sep, tail = text.partition("[initial]")
+    tail = re.sub(r"(?m)^psi\s*=.*$", f"psi = {psi!r}", tail, count=1)
+    return head + sep + tail
+
+
+def record_experiments(work: Path, variant: str, hang: float) -> list[dict]:
+    rows = []
+    for name in EXPERIMENTS:
+        exp, log = work / "exp" / name, work / "logs" / name
+        code, out, err, _ = sh(["experiment", name, "--out", str(exp), "--overwrite"],
+                               timeout=120, cwd=work)
+        if code != 0:
+            rows.append({"experiment": name, "step": "experiment", "code": code,
+                         "message": err.strip()[-400:]})
+            continue
+        run_toml = exp / "run.toml"
+        text = run_toml.read_text()
+        if name in HANGING:
+            text = set_initial_psi(text, hang)
+        run_toml.write_text(text + RIG_TABLE)
+        cfg = tomllib.loads(run_toml.read_text())
+        dt = cfg["simulation"]["dt"]
+        dur = cfg["simulation"]["duration"]
+        init = cfg.get("initial", {})
+        periods = round(dur / dt) + 10
+        server = Server(variant=variant, lock=cfg["model"].get("lock", "none"),
+                        psi0=init.get("psi", 0.0), phi0=init.get("phi", 0.0), dt=dt,
+                        periods=periods, seed=1, record=work / f"true-{name}.npz",
+                        max_seconds=dur * 20 + 120)
+        code, out, err, secs = sh(["run", "--experiment", str(exp), "--rig",
+                                   f"udp://127.0.0.1:{server.port}", "--lockstep",
+                                   "--out", str(log), "--overwrite"],
+                                  timeout=dur * 20 + 120, cwd=work)
+        summary = server.close()
+        last = [x for x in (out + err).splitlines() if x.strip()]
+        rows.append({"experiment": name, "step": "run", "code": code,
+                     "seconds": round(secs, 1), "server": summary,
+                     "message": "\n".join(last[-4:])})
+        print(f"  {name}: run exit {code} in {secs:.0f} s; server {summary.get('periods')} "
+              f"periods", flush=True)
+        if code != 0:
+            print("    " + "\n    ".join(last[-6:]), flush=True)
+    return rows
+
+
+VERDICT = re.compile(r"stage '([^']+)' (good|poor|failed)")
+
+
+def parse_verdicts(folder: Path) -> list[dict]:
+    path = folder / "verdicts.csv"
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def identify(work: Path, *, accept: bool, out: str) -> dict:
+    logs = sorted(str(p) for p in (work / "logs").glob("*/trajectory.csv"))
+    args = ["identify", "--data", *logs, "--out", str(work / out), "--structure",
+            "--no-plots", "--overwrite"]
+    if accept:
+        args.append("--accept-poor-fit")
+    code, outp, err, secs = sh(args, timeout=2400, cwd=work)
+    structure = work / out / "structure.txt"
+    return {"code": code, "seconds": round(secs, 1), "stdout": outp[-4000:],
+            "stderr": err[-4000:], "verdicts": parse_verdicts(work / out),
+            "structure": structure.read_text() if structure.exists() else None,
+            "identified": (work / out / "identified.toml").exists()}
+
+
+def law_config(identified: Path, kind: str) -> dict:
+    ident = tomllib.loads(identified.read_text())
+    base = CONTROLLERS[kind]
+    ctrl = tomllib.loads(base.read_text())["controller"] if base else {"kind": kind}
+    ctrl = dict(ctrl)
+    ctrl["preset"] = ident["controller"].get("preset", "paper")
+    ctrl["parameters"] = ident["controller"].get("parameters", {})
+    return {"model": ident["model"], "controller": ctrl,
+            "simulation": {"duration": 30.0, "dt": 0.001},
+            "estimator": {"kind": "kalman"},
+            "rig": {"encoder_counts_psi": 4096, "encoder_counts_phi": 4096,
+                    "tacho_scale": 1.0}}
+
+
+def errors(log: Path, true: Path) -> dict:
+    with open(log, newline="") as f:
+        rows = list(csv.DictReader(f))
+    t = np.array([float(r["t"]) for r in rows])
+    ref = np.array([[float(r["psi_ref"]), float(r["phi_ref"])] for r in rows])
+    meas = np.array([[float(r["psi"]), float(r["phi"])] for r in rows])
+    out: dict = {"duration": float(t[-1]) if len(t) else 0.0}
+    if true.exists():
+        rec = np.load(true)
+        tt, xx = rec["t"], rec["x"]
+        idx = np.clip(np.searchsorted(tt, t - 1e-9), 0, len(tt) - 1)
+        ang = xx[idx, :2]
+        out["source"] = "true"
+    else:
+        ang = meas
+        out["source"] = "measured"
+    e = np.abs(ang - ref)
+    for after in (10.0, 20.0):
+        sel = t >= after
+        out[f"psi_after_{after:g}"] = float(e[sel, 0].max()) if sel.any() else None
+        out[f"phi_after_{after:g}"] = float(e[sel, 1].max()) if sel.any() else None
+    return out
+
+
+def closed_loop(work: Path, variant: str, identified: Path) -> dict:
+    res = {}
+    for kind in CONTROLLERS:
+        cfg_path = work / f"law-{kind}.toml"
+        cfg_path.write_text(tomli_w.dumps(law_config(identified, kind)))
+        server = Server(variant=variant, lock="none", psi0=0.0, phi0=0.0, dt=0.001,
+                        periods=30_010, seed=2, record=work / f"true-law-{kind}.npz",
+                        max_seconds=900)
+        out = work / "logs" / f"law-{kind}"
+        code, o, e, secs = sh(["run", "--rig", f"udp://127.0.0.1:{server.port}",
+                               "--lockstep", "--config", str(cfg_path), "--duration", "30",
+                               "--out", str(out), "--overwrite"], timeout=900, cwd=work)
+        summary = server.close()
+        last = [x for x in (o + e).splitlines() if x.strip()]
+        r = {"code": code, "seconds": round(secs, 1), "server": summary,
+             "message": "\n".join(last[-3:])}
+        log = out / "trajectory.csv"
+        if log.exists():
+            r.update(errors(log, work / f"true-law-{kind}.npz"))
+        res[kind] = r
+        print(f"  {kind}: run exit {code} in {secs:.0f} s; {r.get('duration')} s logged",
+              flush=True)
+        if code != 0:
+            print("    " + "\n    ".join(last[-3:]), flush=True)
+    return res
+
+
+def fmt(x) -> str:
+    return "-" if x is None else f"{x:.4f}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variant", default="manual", choices=("manual", "deadzone"))
+    ap.add_argument("--work", default=None, help="work folder (default: a temp folder)")
+    ap.add_argument("--skip-closed-loop", action="store_true")
+    ap.add_argument("--reuse-logs", action="store_true",
+                    help="keep the logs already in --work (skip recording)")
+    a = ap.parse_args(argv)
+    sys.path.insert(0, str(SERVER.parent))
+    from foreign_rigs import VARIANTS  # noqa: PLC0415
+
+    work = Path(a.work or f"/tmp/foreign-rig-{a.variant}").resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    hang = VARIANTS[a.variant].psi_h
+    result: dict = {"variant": a.variant, "hanging_psi": hang, "work": str(work)}
+    t0 = time.monotonic()
+    print(f"recording the experiments ({a.variant}) in {work}", flush=True)
+    if a.reuse_logs:
+        result["runs"] = "reused"
+    else:
+        result["runs"] = record_experiments(work, a.variant, hang)
+    print("identify --structure", flush=True)
+    ident = identify(work, accept=False, out="id")
+    result["identify"] = ident
+    print(f"  exit {ident['code']} in {ident['seconds']} s", flush=True)
+    identified = work / "id" / "identified.toml"
+    if not ident["identified"]:
+        print("identify --structure --accept-poor-fit", flush=True)
+        acc = identify(work, accept=True, out="id-accepted")
+        result["identify_accepted"] = {k: acc[k] for k in ("code", "seconds", "identified")}
+        identified = work / "id-accepted" / "identified.toml"
+    if not a.skip_closed_loop and identified.exists():
+        print("closed loop (paper scenario, 30 s)", flush=True)
+        result["closed_loop"] = closed_loop(work, a.variant, identified)
+    result["seconds"] = round(time.monotonic() - t0, 1)
+
+    print()
+    print(f"identify exit code: {ident['code']}")
+    print(f"{'stage':<14} {'verdict':<8} detail")
+    for v in ident["verdicts"]:
+        stage = v.get("stage", "?")
+        print(f"{stage:<14} {v.get('verdict', '?'):<8} "
+              + "; ".join(f"{k}={v[k]}" for k in v if k not in ("stage", "verdict")))
+    for line in ident["stderr"].splitlines():
+        if "stage" in line or "structure" in line.lower():
+            print("  " + line[:300])
+    if "closed_loop" in result:
+        print(f"\n{'controller':<16} {'exit':>4} {'|e_psi|>10s':>12} {'|e_phi|>10s':>12} "
+              f"{'|e_psi|>20s':>12} {'|e_phi|>20s':>12}  angles")
+        for kind, r in result["closed_loop"].items():
+            print(f"{kind:<16} {r['code']:>4} {fmt(r.get('psi_after_10')):>12} "
+                  f"{fmt(r.get('phi_after_10')):>12} {fmt(r.get('psi_after_20')):>12} "
+                  f"{fmt(r.get('phi_after_20')):>12}  {r.get('source', '-')}")
+    out = ROOT / "benchmarks" / "results" / f"foreign_rig_{a.variant}.json"
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"\nwritten {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
