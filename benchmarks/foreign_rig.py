@@ -247,7 +247,7 @@ def main(argv=None) -> int:
                     help="keep the logs already in --work (skip recording)")
     a = ap.parse_args(argv)
     sys.path.insert(0, str(SERVER.parent))
-    from foreign_rigs import VARIANTS  # noqa: PLC0415
+    from foreign_rigs import VARIANTS
 
     work = Path(a.work or f"/tmp/foreign-rig-{a.variant}").resolve()
     work.mkdir(parents=True, exist_ok=True)

@@ -223,11 +223,11 @@ class ForeignPlant:
         for _ in range(self.n_sub):
             x = self.x
             k1 = f(x, hm, ht)
-            k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)], hm, ht)
-            k3 = f([a + 0.5 * h * b for a, b in zip(x, k2)], hm, ht)
-            k4 = f([a + h * b for a, b in zip(x, k3)], hm, ht)
+            k2 = f([a + 0.5 * h * b for a, b in zip(x, k1, strict=True)], hm, ht)
+            k3 = f([a + 0.5 * h * b for a, b in zip(x, k2, strict=True)], hm, ht)
+            k4 = f([a + h * b for a, b in zip(x, k3, strict=True)], hm, ht)
             self.x = [a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                      for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+                      for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
             self._stops()
         self.t += self.dt
 
