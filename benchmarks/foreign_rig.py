@@ -183,14 +183,16 @@ def law_config(identified: Path, kind: str) -> dict:
                     "tacho_scale": 1.0}}
 
 
-def errors(log: Path, true: Path) -> dict:
+def errors(log: Path, true: Path | None) -> dict:
+    """Max |angle - reference| after 10 s and 20 s of a run's or a simulation's log (the
+    server's true angles when its record ``true`` exists, else the log's angles)."""
     with open(log, newline="") as f:
         rows = list(csv.DictReader(f))
     t = np.array([float(r["t"]) for r in rows])
     ref = np.array([[float(r["psi_ref"]), float(r["phi_ref"])] for r in rows])
     meas = np.array([[float(r["psi"]), float(r["phi"])] for r in rows])
     out: dict = {"duration": float(t[-1]) if len(t) else 0.0}
-    if true.exists():
+    if true is not None and true.exists():
         rec = np.load(true)
         tt, xx = rec["t"], rec["x"]
         idx = np.clip(np.searchsorted(tt, t - 1e-9), 0, len(tt) - 1)
@@ -198,7 +200,7 @@ def errors(log: Path, true: Path) -> dict:
         out["source"] = "true"
     else:
         ang = meas
-        out["source"] = "measured"
+        out["source"] = "log" if true is None else "measured"
     e = np.abs(ang - ref)
     for after in (10.0, 20.0):
         sel = t >= after
@@ -211,7 +213,20 @@ def closed_loop(work: Path, variant: str, identified: Path) -> dict:
     res = {}
     for kind in CONTROLLERS:
         cfg_path = work / f"law-{kind}.toml"
-        cfg_path.write_text(tomli_w.dumps(law_config(identified, kind)))
+        # identify's header (its POOR FIT lines, which loading warns about) is kept, as
+        # `cat id/identified.toml rig.toml > law.toml` of docs/on-your-rig.md keeps it
+        header = "".join(x + "\n" for x in identified.read_text().splitlines()
+                         if x.startswith("#"))
+        cfg_path.write_text(header + tomli_w.dumps(law_config(identified, kind)))
+        # docs/on-your-rig.md step 6: the law on the identified model first
+        sim_out = work / "logs" / f"law-sim-{kind}"
+        code, o, e, secs = sh(["simulate", "--config", str(cfg_path), "--duration", "30",
+                               "--out", str(sim_out), "--no-plots", "--overwrite"],
+                              timeout=600, cwd=work)
+        sim = {"code": code, "seconds": round(secs, 1),
+               "warnings": [x for x in e.splitlines() if "Warning" in x][:3]}
+        if (sim_out / "trajectory.csv").exists():
+            sim.update(errors(sim_out / "trajectory.csv", None))
         server = Server(variant=variant, lock="none", psi0=0.0, phi0=0.0, dt=0.001,
                         periods=30_010, seed=2, record=work / f"true-law-{kind}.npz",
                         max_seconds=900)
@@ -226,6 +241,7 @@ def closed_loop(work: Path, variant: str, identified: Path) -> dict:
         log = out / "trajectory.csv"
         if log.exists():
             r.update(errors(log, work / f"true-law-{kind}.npz"))
+        r["simulated_on_identified_model"] = sim
         res[kind] = r
         print(f"  {kind}: run exit {code} in {secs:.0f} s; {r.get('duration')} s logged",
               flush=True)
@@ -245,6 +261,9 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--reuse-logs", action="store_true",
                     help="keep the logs already in --work (skip recording)")
+    ap.add_argument("--reuse-id", action="store_true",
+                    help="keep the fits already in --work and the figures of the last "
+                    "results JSON (implies --reuse-logs)")
     a = ap.parse_args(argv)
     sys.path.insert(0, str(SERVER.parent))
     from foreign_rigs import VARIANTS
@@ -255,19 +274,27 @@ def main(argv=None) -> int:
     result: dict = {"variant": a.variant, "hanging_psi": hang, "work": str(work)}
     t0 = time.monotonic()
     print(f"recording the experiments ({a.variant}) in {work}", flush=True)
-    if a.reuse_logs:
+    if a.reuse_logs or a.reuse_id:
         result["runs"] = "reused"
     else:
         result["runs"] = record_experiments(work, a.variant, hang)
-    print("identify --structure", flush=True)
-    ident = identify(work, accept=False, out="id")
+    out = ROOT / "benchmarks" / "results" / f"foreign_rig_{a.variant}.json"
+    if a.reuse_id:
+        before = json.loads(out.read_text())
+        ident = before["identify"]
+        if "identify_accepted" in before:
+            result["identify_accepted"] = before["identify_accepted"]
+    else:
+        print("identify --structure", flush=True)
+        ident = identify(work, accept=False, out="id")
+        print(f"  exit {ident['code']} in {ident['seconds']} s", flush=True)
     result["identify"] = ident
-    print(f"  exit {ident['code']} in {ident['seconds']} s", flush=True)
     identified = work / "id" / "identified.toml"
-    if not ident["identified"]:
+    if not ident["identified"] and not a.reuse_id:
         print("identify --structure --accept-poor-fit", flush=True)
         acc = identify(work, accept=True, out="id-accepted")
         result["identify_accepted"] = {k: acc[k] for k in ("code", "seconds", "identified")}
+    if not identified.exists():
         identified = work / "id-accepted" / "identified.toml"
     if not a.skip_closed_loop and identified.exists():
         print("closed loop (paper scenario, 30 s)", flush=True)
@@ -279,8 +306,11 @@ def main(argv=None) -> int:
     print(f"{'stage':<14} {'verdict':<8} detail")
     for v in ident["verdicts"]:
         stage = v.get("stage", "?")
-        print(f"{stage:<14} {v.get('verdict', '?'):<8} "
-              + "; ".join(f"{k}={v[k]}" for k in v if k not in ("stage", "verdict")))
+        vaf = ", ".join(f"{k[:-4]} VAF {float(v[k]):.4g} % NRMSE {float(v[k[:-4] + '_nrmse']):.3g}"
+                        for k in v if k.endswith("_vaf") and v[k])
+        print(f"{stage:<14} {v.get('verdict', '?'):<8} {vaf}")
+    if ident.get("structure"):
+        print("  " + ident["structure"].splitlines()[0])
     for line in ident["stderr"].splitlines():
         if "stage" in line or "structure" in line.lower():
             print("  " + line[:300])
@@ -288,10 +318,10 @@ def main(argv=None) -> int:
         print(f"\n{'controller':<16} {'exit':>4} {'|e_psi|>10s':>12} {'|e_phi|>10s':>12} "
               f"{'|e_psi|>20s':>12} {'|e_phi|>20s':>12}  angles")
         for kind, r in result["closed_loop"].items():
-            print(f"{kind:<16} {r['code']:>4} {fmt(r.get('psi_after_10')):>12} "
-                  f"{fmt(r.get('phi_after_10')):>12} {fmt(r.get('psi_after_20')):>12} "
-                  f"{fmt(r.get('phi_after_20')):>12}  {r.get('source', '-')}")
-    out = ROOT / "benchmarks" / "results" / f"foreign_rig_{a.variant}.json"
+            for label, x in ((kind, r), ("  on id. model", r["simulated_on_identified_model"])):
+                print(f"{label:<16} {x['code']:>4} {fmt(x.get('psi_after_10')):>12} "
+                      f"{fmt(x.get('phi_after_10')):>12} {fmt(x.get('psi_after_20')):>12} "
+                      f"{fmt(x.get('phi_after_20')):>12}  {x.get('source', '-')}")
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"\nwritten {out}")
     return 0

@@ -1,0 +1,143 @@
+"""The foreign rig (tests/foreign_rigs.py) speaks the protocol of docs/realtime.md:
+``twinrotor run --lockstep`` against it exits 0, and what it logged is what the server
+measured, an encoder's whole steps of the server's own true angles."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from foreign_rigs import (
+    COMMAND,
+    FOREIGN,
+    MEASUREMENT,
+    VARIANTS,
+    ForeignPlant,
+    Sensors,
+    serve,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+STEP = 2 * math.pi / 4096
+
+
+def _start(plant, record, **kw):
+    bound = threading.Event()
+    port = []
+
+    def ready(p):
+        port.append(p)
+        bound.set()
+
+    out = {}
+    th = threading.Thread(target=lambda: out.update(serve(
+        plant, port=0, sensors=Sensors(seed=3), record=str(record), ready=ready, **kw)),
+        daemon=True)
+    th.start()
+    assert bound.wait(10)
+    return port[0], th, out
+
+
+def test_rotor_is_a_first_order_lag_of_its_static_curve():
+    # w(t) = h(u) (1 - exp(-t / T)) from rest, h(u) = k1 u + k2 u|u| (closed form)
+    plant = ForeignPlant(lock="both")
+    for _ in range(700):
+        plant.step(2.0, -1.5)
+    p = FOREIGN
+    hm, ht = p.hm1_pos * 2.0 + p.hm2_pos * 4.0, -(p.ht1_neg * 1.5 + p.ht2_neg * 2.25)
+    assert plant.x[4] == pytest.approx(hm * (1 - math.exp(-0.7 / p.T_m)), rel=1e-9)
+    assert plant.x[5] == pytest.approx(ht * (1 - math.exp(-0.7 / p.T_t)), rel=1e-9)
+    assert plant.x[:4] == [0.0, 0.0, 0.0, 0.0]  # both axes pinned
+
+
+def test_beam_settles_where_thrust_balances_gravity():
+    # l_m (a w^2 + b w) = Mg sin(psi - psi_h) at rest, within the Coulomb band B2psi
+    p = FOREIGN
+    w = p.hm1_pos * 1.5 + p.hm2_pos * 2.25
+    torque = p.l_m * (p.am_pos * w * w + p.bm_pos * w)
+    psi = p.psi_h + math.asin(torque / p.Mg)
+    plant = ForeignPlant(psi0=psi + 0.05, lock="phi")
+    plant.x[4] = w  # the rotor at its steady speed: the beam released 0.05 rad off
+    for _ in range(20_000):
+        plant.step(1.5, 0.0)
+    band = math.asin((torque + p.B2psi) / p.Mg) - math.asin(torque / p.Mg)
+    assert abs(plant.x[0] - psi) <= band
+    assert abs(plant.x[2]) < 1e-3 and plant.x[1] == 0.0
+
+
+def test_dead_zone_variant_does_not_turn_below_its_dead_zone():
+    plant = ForeignPlant(VARIANTS["deadzone"], lock="both")
+    for _ in range(2000):
+        plant.step(0.5, -0.5)  # inside dead zone + backlash: no drive at all
+    assert plant.x[4] == 0.0 and plant.x[5] == 0.0
+    for _ in range(2000):
+        plant.step(1.0, 0.0)
+    assert plant.x[4] > 0.0
+
+
+def test_server_answers_commands_and_queries_as_documented(tmp_path):
+    import socket
+
+    plant = ForeignPlant(psi0=0.1, lock="phi")
+    port, th, out = _start(plant, tmp_path / "r.npz", max_periods=3, max_seconds=10,
+                           idle_seconds=1)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.settimeout(2)
+    s.sendto(COMMAND.pack(-1.0, 0.0, 0.0), ("127.0.0.1", port))
+    seq, t, psi, phi, _, _ = MEASUREMENT.unpack(s.recv(100))
+    assert (seq, t, phi) == (0.0, 0.0, 0.0)
+    assert psi == round(0.1 / STEP) * STEP
+    s.sendto(COMMAND.pack(5.0, 1.0, 1.0), ("127.0.0.1", port))  # not this period: a jump
+    s.sendto(b"\0" * 23, ("127.0.0.1", port))  # size
+    s.sendto(COMMAND.pack(0.0, 1.0, 1.0), ("127.0.0.1", port))
+    seq, t, *_ = MEASUREMENT.unpack(s.recv(100))
+    assert (seq, t) == (1.0, 0.001)
+    s.sendto(COMMAND.pack(0.0, 1.0, 1.0), ("127.0.0.1", port))  # a replay: stale
+    s.sendto(COMMAND.pack(1.0, 1.0, 1.0), ("127.0.0.1", port))
+    assert MEASUREMENT.unpack(s.recv(100))[0] == 2.0
+    s.close()
+    th.join(10)
+    assert out["periods"] == 2
+    assert out["dropped"] == {"size": 1, "non_finite": 0, "seq": 0, "stale": 1, "jump": 1}
+
+
+@pytest.mark.slow
+def test_lockstep_run_against_the_foreign_rig(tmp_path):
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text("[simulation]\ndt = 0.001\n[estimator]\nkind = \"kalman\"\n"
+                   "[rig]\nencoder_counts_psi = 4096\nencoder_counts_phi = 4096\n")
+    plant = ForeignPlant(psi0=0.05, phi0=0.02)
+    record = tmp_path / "true.npz"
+    port, th, out = _start(plant, record, max_periods=1100, max_seconds=25, idle_seconds=3)
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    r = subprocess.run([sys.executable, "-m", "twinrotor", "run", "--rig",
+                        f"udp://127.0.0.1:{port}", "--lockstep", "--config", str(cfg),
+                        "--duration", "1", "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=25, env=env,
+                       stdin=subprocess.DEVNULL)
+    th.join(10)
+    assert r.returncode == 0, r.stderr
+    log = pd.read_csv(tmp_path / "out" / "trajectory.csv")
+    assert len(log) == 1001
+    assert out["periods"] == 1001 and sum(out["dropped"].values()) == 0
+    for axis in ("psi", "phi"):
+        counts = log[axis].to_numpy() / STEP
+        assert np.abs(counts - np.round(counts)).max() < 1e-6
+    # the log's readings are the server's true angles at the same seq, quantized
+    true = np.load(record)["x"]
+    seq = log["meas_seq"].to_numpy().astype(int)
+    np.testing.assert_allclose(log["meas_t"], seq * 0.001, atol=1e-12)
+    np.testing.assert_allclose(log["psi"], np.round(true[seq, 0] / STEP) * STEP, atol=1e-12)
+    np.testing.assert_allclose(log["phi"], np.round(true[seq, 1] / STEP) * STEP, atol=1e-12)
+    # what the controller sent is what the server applied (clamped at 2.5 V)
+    u = np.load(record)["u"]
+    np.testing.assert_allclose(u[seq[1:]], np.clip(log[["u_m", "u_t"]].to_numpy()[:-1],
+                                                   -2.5, 2.5), atol=1e-12)
