@@ -155,10 +155,11 @@ def parse_verdicts(folder: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def identify(work: Path, *, accept: bool, out: str) -> dict:
-    logs = sorted(str(p) for p in (work / "logs").glob("*/trajectory.csv"))
-    args = ["identify", "--data", *logs, "--out", str(work / out), "--structure",
-            "--no-plots", "--overwrite"]
+def identify(work: Path, *, accept: bool, out: str, structure: bool = True) -> dict:
+    logs = sorted(str(p) for p in (work / "logs").glob("*/trajectory.csv")
+                  if not p.parent.name.startswith("law"))
+    args = ["identify", "--data", *logs, "--out", str(work / out), "--no-plots",
+            "--overwrite", *(["--structure"] if structure else [])]
     if accept:
         args.append("--accept-poor-fit")
     code, outp, err, secs = sh(args, timeout=2400, cwd=work)
@@ -209,17 +210,18 @@ def errors(log: Path, true: Path | None) -> dict:
     return out
 
 
-def closed_loop(work: Path, variant: str, identified: Path) -> dict:
+def closed_loop(work: Path, variant: str, identified: Path, tag: str = "") -> dict:
     res = {}
     for kind in CONTROLLERS:
-        cfg_path = work / f"law-{kind}.toml"
+        kind_tag = kind + tag
+        cfg_path = work / f"law-{kind_tag}.toml"
         # identify's header (its POOR FIT lines, which loading warns about) is kept, as
         # `cat id/identified.toml rig.toml > law.toml` of docs/on-your-rig.md keeps it
         header = "".join(x + "\n" for x in identified.read_text().splitlines()
                          if x.startswith("#"))
         cfg_path.write_text(header + tomli_w.dumps(law_config(identified, kind)))
         # docs/on-your-rig.md step 6: the law on the identified model first
-        sim_out = work / "logs" / f"law-sim-{kind}"
+        sim_out = work / "logs" / f"law-sim-{kind_tag}"
         code, o, e, secs = sh(["simulate", "--config", str(cfg_path), "--duration", "30",
                                "--out", str(sim_out), "--no-plots", "--overwrite"],
                               timeout=600, cwd=work)
@@ -228,9 +230,9 @@ def closed_loop(work: Path, variant: str, identified: Path) -> dict:
         if (sim_out / "trajectory.csv").exists():
             sim.update(errors(sim_out / "trajectory.csv", None))
         server = Server(variant=variant, lock="none", psi0=0.0, phi0=0.0, dt=0.001,
-                        periods=30_010, seed=2, record=work / f"true-law-{kind}.npz",
+                        periods=30_010, seed=2, record=work / f"true-law-{kind_tag}.npz",
                         max_seconds=900)
-        out = work / "logs" / f"law-{kind}"
+        out = work / "logs" / f"law-{kind_tag}"
         code, o, e, secs = sh(["run", "--rig", f"udp://127.0.0.1:{server.port}",
                                "--lockstep", "--config", str(cfg_path), "--duration", "30",
                                "--out", str(out), "--overwrite"], timeout=900, cwd=work)
@@ -240,7 +242,7 @@ def closed_loop(work: Path, variant: str, identified: Path) -> dict:
              "message": "\n".join(last[-3:])}
         log = out / "trajectory.csv"
         if log.exists():
-            r.update(errors(log, work / f"true-law-{kind}.npz"))
+            r.update(errors(log, work / f"true-law-{kind_tag}.npz"))
         r["simulated_on_identified_model"] = sim
         res[kind] = r
         print(f"  {kind}: run exit {code} in {secs:.0f} s; {r.get('duration')} s logged",
@@ -259,6 +261,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variant", default="manual", choices=("manual", "deadzone"))
     ap.add_argument("--work", default=None, help="work folder (default: a temp folder)")
     ap.add_argument("--skip-closed-loop", action="store_true")
+    ap.add_argument("--no-structure", action="store_true",
+                    help="identify without --structure (the staged fit's model)")
     ap.add_argument("--reuse-logs", action="store_true",
                     help="keep the logs already in --work (skip recording)")
     ap.add_argument("--reuse-id", action="store_true",
@@ -278,27 +282,30 @@ def main(argv=None) -> int:
         result["runs"] = "reused"
     else:
         result["runs"] = record_experiments(work, a.variant, hang)
-    out = ROOT / "benchmarks" / "results" / f"foreign_rig_{a.variant}.json"
+    tag = "-nostructure" if a.no_structure else ""
+    id_dir = "id" + tag
+    result["structure"] = not a.no_structure
+    out = ROOT / "benchmarks" / "results" / f"foreign_rig_{a.variant}{tag.replace('-', '_')}.json"
     if a.reuse_id:
         before = json.loads(out.read_text())
         ident = before["identify"]
         if "identify_accepted" in before:
             result["identify_accepted"] = before["identify_accepted"]
     else:
-        print("identify --structure", flush=True)
-        ident = identify(work, accept=False, out="id")
+        print("identify" + ("" if tag else " --structure"), flush=True)
+        ident = identify(work, accept=False, out=id_dir, structure=not tag)
         print(f"  exit {ident['code']} in {ident['seconds']} s", flush=True)
     result["identify"] = ident
-    identified = work / "id" / "identified.toml"
+    identified = work / id_dir / "identified.toml"
     if not ident["identified"] and not a.reuse_id:
-        print("identify --structure --accept-poor-fit", flush=True)
-        acc = identify(work, accept=True, out="id-accepted")
+        print("identify --accept-poor-fit", flush=True)
+        acc = identify(work, accept=True, out=id_dir + "-accepted", structure=not tag)
         result["identify_accepted"] = {k: acc[k] for k in ("code", "seconds", "identified")}
     if not identified.exists():
-        identified = work / "id-accepted" / "identified.toml"
+        identified = work / (id_dir + "-accepted") / "identified.toml"
     if not a.skip_closed_loop and identified.exists():
         print("closed loop (paper scenario, 30 s)", flush=True)
-        result["closed_loop"] = closed_loop(work, a.variant, identified)
+        result["closed_loop"] = closed_loop(work, a.variant, identified, tag)
     result["seconds"] = round(time.monotonic() - t0, 1)
 
     print()
