@@ -73,6 +73,32 @@ def test_beam_settles_where_thrust_balances_gravity():
     assert abs(plant.x[2]) < 1e-3 and plant.x[1] == 0.0
 
 
+def _speed(u_needed_thrust, a, b):
+    return (-b + math.sqrt(b * b + 4 * a * u_needed_thrust)) / (2 * a)
+
+
+def _voltage(w, k1, k2):
+    return (-k1 + math.sqrt(k1 * k1 + 4 * k2 * w)) / (2 * k2)
+
+
+def test_the_paper_scenario_is_reachable_within_u_max():
+    # rest at the scenario's extremes (psi* up to 0.632 rad, |phi*| up to 1.07 rad): the
+    # voltages that hold them from the module's equations, with 0.5 V to spare
+    p = FOREIGN
+    for psi, phi in ((0.632, 1.07), (0.632, -0.452), (0.4, 0.0)):
+        fm = p.Mg * math.sin(psi - p.psi_h) / p.l_m
+        wm = _speed(fm, p.am_pos, p.bm_pos)
+        u_m = _voltage(wm, p.hm1_pos, p.hm2_pos)
+        yaw = p.c1 * phi + p.c2 * phi**2 + p.c3 * phi**3 - p.Kc * wm  # tail must supply
+        ft = yaw / (p.l_t * math.cos(psi))
+        wt = _speed(ft, p.at_pos, p.bt_pos) if ft > 0 else -_speed(-ft, p.at_neg, p.bt_neg)
+        u_t = (_voltage(wt, p.ht1_pos, p.ht2_pos) if wt > 0
+               else -_voltage(-wt, p.ht1_neg, p.ht2_neg))
+        assert abs(u_m) < p.u_max - 0.5 and abs(u_t) < p.u_max - 0.5, (psi, phi, u_m, u_t)
+        # and the rotor speeds stay within the protocol's plausibility limits (paper rig)
+        assert abs(wm) < 553 and abs(wt) < 1016
+
+
 def test_dead_zone_variant_does_not_turn_below_its_dead_zone():
     plant = ForeignPlant(VARIANTS["deadzone"], lock="both")
     for _ in range(2000):
