@@ -419,6 +419,34 @@ def test_a_lump_on_its_bound_or_not_excited_makes_a_stage_poor():
     assert judge("yaw", ok, ["the yaw moved"], {}, {}, 10.0).verdict == "failed"
 
 
+@pytest.mark.parametrize(("moved", "verdict"), [(0.001, "good"), (0.019, "good"),
+                                               (0.021, "poor"), (0.5, "poor")])
+def test_a_free_axis_that_stood_still_is_judged_by_how_far_the_model_moves_it(moved, verdict):
+    """A still channel has no variance for a VAF (60 000 equal readings gave 'VAF -4.8e28 %'
+    from a spread of rounding error): it is scored by the model's excursion instead."""
+    from twinrotor.identify.validation import LOCK_TOLERANCE, judge
+
+    rows = [_row(99.9, 0.01) | {"psi_still": 0.0005}, _row(99.9, 0.01) | {"psi_still": moved}]
+    v = judge("yaw", rows, [], {}, {}, 10.0)
+    assert v.verdict == verdict and (moved > LOCK_TOLERANCE) == (verdict == "poor")
+    assert "psi" not in v.scores
+    if verdict == "poor":
+        assert v.reasons[0].startswith("psi: the rig's psi stood still") and f"{moved:.3g}" \
+            in v.reasons[0]
+
+
+def test_fit_quality_scores_a_still_axis_by_the_models_excursion(tmp_path):
+    from twinrotor.identify import core
+    from twinrotor.identify.data import read_log
+
+    log = read_log(record("yaw-free", tr.Parameters(), tmp_path, 1, duration=10.0))
+    log.data["psi"] = log.data["psi"][0] + 1e-15 * (np.arange(log.n_steps + 1) % 3)
+    row, rec = core.fit_quality(tr.Parameters(), log, "fit")
+    assert "psi_vaf" not in row and "phi_vaf" in row
+    assert row["psi_still"] == pytest.approx(np.max(np.abs(rec[:, core.CHANNEL_COLUMN["psi"]]
+                                                           - log.data["psi"])))
+
+
 def test_holdout_windows_are_one_in_five_and_the_fit_never_sees_them():
     """20 % of a log held out, in 3 s windows from t = 6 s; the fit's residuals there are
     zero (the held-out samples do not enter the cost)."""

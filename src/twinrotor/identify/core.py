@@ -41,7 +41,15 @@ from twinrotor.identify.fit import (
 )
 from twinrotor.identify.lumps import LUMPS, apply_lumps, lumps_of
 from twinrotor.identify.structure import StructureChoice, select_structure
-from twinrotor.identify.validation import Verdict, holdout_mask, judge, lock_problems, scores
+from twinrotor.identify.validation import (
+    AXIS,
+    STILL_SPAN,
+    Verdict,
+    holdout_mask,
+    judge,
+    lock_problems,
+    scores,
+)
 from twinrotor.parameters import Parameters
 
 __all__ = ["IdentificationResult", "fit_quality", "identify"]
@@ -179,8 +187,11 @@ def fit_quality(params: Parameters, log: Log, role: str, mask: np.ndarray | None
                  "stage": log.experiment.fit_stage, "role": role,
                  "samples": int(mask.sum())}
     for c in log.experiment.channels:
-        row[f"{c}_nrmse"], row[f"{c}_vaf"] = scores(log.data[c][mask],
-                                                    record[mask, CHANNEL_COLUMN[c]])
+        y, y_sim = log.data[c][mask], record[mask, CHANNEL_COLUMN[c]]
+        if c in AXIS and y.size and np.ptp(y) <= STILL_SPAN and np.all(np.isfinite(y_sim)):
+            row[f"{c}_still"] = float(np.max(np.abs(y_sim - y)))  # no variance to explain
+            continue
+        row[f"{c}_nrmse"], row[f"{c}_vaf"] = scores(y, y_sim)
     return row, record
 
 

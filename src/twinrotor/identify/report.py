@@ -37,8 +37,10 @@ def summary_text(result) -> str:
               "samples the fit saw, 'held-out': the others, 'validate': --validate logs):"]
     for q in result.quality:
         chans = [k[:-6] for k in q if k.endswith("_nrmse")]
-        cells = ", ".join(f"{c}: NRMSE {q[c + '_nrmse']:.4f}, VAF {q[c + '_vaf']:.3f}"
-                          for c in chans)
+        cells = ", ".join([f"{c}: NRMSE {q[c + '_nrmse']:.4f}, VAF {q[c + '_vaf']:.3f}"
+                           for c in chans] +
+                          [f"{k[:-6]}: stood still, the model moves it {q[k]:.3g} rad"
+                           for k in q if k.endswith("_still")])
         lines.append(f"  [{q['role']}] {q['experiment']} {q['log']}: {cells}")
     if result.warnings:
         lines += ["", "Warnings:"] + [f"  {w}" for w in result.warnings]

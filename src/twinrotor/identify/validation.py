@@ -19,6 +19,11 @@ noise units, as if they were white) is at most ``EXCITATION`` of its value. No l
 sits on the fit's bound (a factor ``fit.BOUND`` from its base value), where its
 interval means nothing.
 
+A free axis that stood still (its readings span at most ``STILL_SPAN``: a rig whose tail
+rotor puts no torque on the pitch, say) has no variance for a VAF to explain; it is scored
+instead by how far the identified model moves it, and must stay within
+``LOCK_TOLERANCE``.
+
 **Verdict** of a stage:
 
 * ``failed``: a locked axis moved, or on some channel the held-out VAF is below
@@ -52,6 +57,7 @@ GOOD_VAF = 95.0  # %, held-out VAF of every channel for a good stage
 GOOD_NRMSE = 0.25  # and held-out NRMSE
 FAILED_VAF = 50.0  # %, below it on any channel the stage failed
 LOCK_TOLERANCE = 0.02  # rad (13 counts of a 4096-count encoder), span of a locked axis
+STILL_SPAN = 0.005  # rad (3 counts): a free axis whose readings span no more stood still
 EXCITATION = 0.1  # largest Cramér-Rao std of a lump, relative to its value
 EXIT_POOR_FIT = 3  # exit code of `twinrotor identify` when a stage is poor or failed
 
@@ -144,6 +150,14 @@ def judge(stage: str, rows: list[dict], locks: list[str], on_bound: dict[str, st
         return Verdict(stage, "failed", list(locks),
                        ["a pinned axis: the stage was not fitted, its lumps are held"])
     v = Verdict(stage, "good")
+    for c in dict.fromkeys(k[:-6] for r in rows for k in r if k.endswith("_still")):
+        moved = max(r[f"{c}_still"] for r in rows if f"{c}_still" in r)
+        if moved > LOCK_TOLERANCE:
+            v.verdict = _worse(v.verdict, "poor")
+            v.reasons.append(f"{c}: the rig's {c} stood still (within {STILL_SPAN:g} rad), "
+                             f"the identified model moves it by {moved:.3g} rad")
+            if MISSING.get(stage) and MISSING[stage] not in v.missing:
+                v.missing.append(MISSING[stage])
     channels = [k[:-4] for r in rows for k in r if k.endswith("_vaf")]
     for c in dict.fromkeys(channels):
         vafs = [r[f"{c}_vaf"] for r in rows if f"{c}_vaf" in r]
