@@ -106,3 +106,31 @@ def test_unknown_candidate_is_refused_by_name(choices) -> None:
     logs, _ = choices["paper"]
     with pytest.raises(ValueError, match="'cable'"):
         structure.select_structure(logs, PAPER, candidates=("cable",))
+
+
+@pytest.mark.slow
+def test_identify_keeps_the_staged_fit_when_no_term_is_kept(choices) -> None:
+    """On the paper's own plant the selection keeps nothing, and identify's set is then the
+    staged fit's, unchanged (the equation error's base corrections are not written)."""
+    from twinrotor.identify import identify
+
+    logs, _ = choices["paper"]
+    plain, grown = identify(logs), identify(logs, structure=True)
+    assert grown.structure.kept == ()
+    assert grown.params.to_vector().tolist() == plain.params.to_vector().tolist()
+
+
+@pytest.mark.slow
+def test_identify_refits_with_the_kept_terms_and_uses_them_where_they_validate_better(
+        choices) -> None:
+    """On the all-terms rig the terms are kept, every stage fitted again with them, and
+    the grown model validates better than the staged fit without them."""
+    from twinrotor.identify import identify
+    from twinrotor.identify.core import _merit
+
+    logs, _ = choices["all_terms"]
+    plain, grown = identify(logs), identify(logs, structure=True)
+    assert grown.structure.used and "used" in grown.structure.note
+    assert set(grown.params.active_terms) == set(grown.structure.kept)
+    assert _merit(grown.verdicts, grown.quality) < _merit(plain.verdicts, plain.quality)
+    assert grown.params.C_c3 == pytest.approx(rig("all_terms").C_c3, rel=0.1)

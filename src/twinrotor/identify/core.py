@@ -19,6 +19,7 @@ experiment locks is not fitted (failed).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -244,37 +245,19 @@ def _stages_of(lump: str) -> list[str]:
                                       if lump in e.refits]
 
 
-def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None,
-             free: Sequence[str] | None = None, validate: Sequence[str | Path | Log] = (),
-             experiment: str | None = None, holdout: bool = True,
-             structure: bool = False) -> IdentificationResult:
-    """Fit the lumped coefficients of the model to the logs ``data`` (see module doc).
+@dataclass
+class _Stages:
+    """The staged fit's outcome (``_fit_stages``)."""
 
-    ``base`` is the starting parameter set (default: the ``paper`` preset); ``free``
-    restricts the fit to these lumps (names of ``lumps.LUMPS``); ``validate`` logs are
-    only scored; ``experiment`` names the experiment of logs without a config.toml;
-    ``holdout``: leave the held-out samples of every log out of the fit and score the
-    result on them (``validation``).
-    ``structure`` then selects the model's structural terms the logs call for
-    (``identify.structure``) and returns the set with them.
-    """
-    base = Parameters() if base is None else base
-    if free is not None:
-        unknown = [n for n in free if n not in LUMPS]
-        if unknown:
-            raise ValueError(f"unknown coefficient {unknown[0]!r} in --free "
-                             f"(known: {', '.join(LUMPS)})")
-    data, validate = _log_list(data, "data"), _log_list(validate, "validate")
-    logs = _as_logs(data, experiment)
-    checks = _as_logs(validate, experiment)
-    if not logs:
-        raise ValueError("no logs to identify from")
-    present = {log.experiment.fit_stage for log in logs}
-    if free is not None:
-        for n in free:
-            if not present & set(_stages_of(n)):
-                raise ValueError(f"--free {n}: no given log determines it (it needs the "
-                                 f"{LUMPS[n].experiment!r} experiment)")
+    current: dict[str, float]
+    stages: list[StageFit]
+    warnings: list[str]
+    combined: dict[str, float]
+    run: dict[str, dict]  # stage: {"locks": [...], "zero": [...], "fit": StageFit}
+
+
+def _fit_stages(logs: list[Log], base: Parameters, free, holdout: bool) -> _Stages:
+    """Each experiment's lumps in order, the earlier ones held (module docstring)."""
     current = lumps_of(base)
     joint_names: list[str] = []
     joint_cov = np.zeros((0, 0))
@@ -327,16 +310,79 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
             if fit.std[i] > 0.25 * abs(fit.estimate[i]):
                 warnings.append(f"{name}: {n} is poorly determined "
                                 f"(std {fit.std[i] / abs(fit.estimate[i]):.0%} of its value)")
+    return _Stages(current, stages, warnings, combined, run)
+
+
+def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None,
+             free: Sequence[str] | None = None, validate: Sequence[str | Path | Log] = (),
+             experiment: str | None = None, holdout: bool = True,
+             structure: bool = False) -> IdentificationResult:
+    """Fit the lumped coefficients of the model to the logs ``data`` (see module doc).
+
+    ``base`` is the starting parameter set (default: the ``paper`` preset); ``free``
+    restricts the fit to these lumps (names of ``lumps.LUMPS``); ``validate`` logs are
+    only scored; ``experiment`` names the experiment of logs without a config.toml;
+    ``holdout``: leave the held-out samples of every log out of the fit and score the
+    result on them (``validation``).
+    ``structure`` then selects the model's structural terms the logs call for
+    (``identify.structure``) and returns the set with them.
+    """
+    base = Parameters() if base is None else base
+    if free is not None:
+        unknown = [n for n in free if n not in LUMPS]
+        if unknown:
+            raise ValueError(f"unknown coefficient {unknown[0]!r} in --free "
+                             f"(known: {', '.join(LUMPS)})")
+    data, validate = _log_list(data, "data"), _log_list(validate, "validate")
+    logs = _as_logs(data, experiment)
+    checks = _as_logs(validate, experiment)
+    if not logs:
+        raise ValueError("no logs to identify from")
+    present = {log.experiment.fit_stage for log in logs}
+    if free is not None:
+        for n in free:
+            if not present & set(_stages_of(n)):
+                raise ValueError(f"--free {n}: no given log determines it (it needs the "
+                                 f"{LUMPS[n].experiment!r} experiment)")
+    fitted = _fit_stages(logs, base, free, holdout)
+    params = apply_lumps(base, fitted.current)
+    quality = _quality(params, logs, checks, holdout)
+    verdicts = _verdicts(fitted.run, quality)
+    choice = select_structure(logs, params) if structure else None
+    if choice is not None and choice.kept:
+        # the kept terms on the staged set, every stage fitted again with them (the
+        # simulation error, not the equation error), and the model that validates better
+        grown = _fit_stages(logs, choice.terms_params, free, holdout)
+        g_params = apply_lumps(choice.terms_params, grown.current)
+        g_quality = _quality(g_params, logs, checks, holdout)
+        g_verdicts = _verdicts(grown.run, g_quality)
+        before, after = _merit(verdicts, quality), _merit(g_verdicts, g_quality)
+        choice.used = after < before
+        choice.note = (f"{'used' if choice.used else 'not used'}: with the terms every stage "
+                       f"was fitted again; held-out NRMSE {after[1]:.3g} with them, "
+                       f"{before[1]:.3g} without; stages not good {after[0]} with them, "
+                       f"{before[0]} without")
+        if choice.used:
+            fitted, params, quality, verdicts = grown, g_params, g_quality, g_verdicts
+        else:
+            choice.params = params
+    elif choice is not None:
+        choice.params = params  # no term kept: the staged fit as it is
+    warnings = fitted.warnings
     not_present = [n for n in LUMPS if not present & set(_stages_of(n))]
     if not_present:
         exps = sorted({LUMPS[n].experiment for n in not_present},
                       key=list(EXPERIMENTS).index)
         warnings.append(f"no {', '.join(exps)} log: {', '.join(not_present)} held at the "
                         "base value")
-    params = apply_lumps(base, current)
-    choice = select_structure(logs, params) if structure else None
-    if choice is not None:
-        params = choice.params
-    quality = _quality(params, logs, checks, holdout)
-    return IdentificationResult(params, base, current, stages, quality, warnings, combined,
-                                logs, checks, _verdicts(run, quality), holdout, choice)
+    return IdentificationResult(params, base, fitted.current, fitted.stages, quality,
+                                warnings, fitted.combined, logs, checks, verdicts, holdout,
+                                choice)
+
+
+def _merit(verdicts: list[Verdict], quality: list[dict]) -> tuple[int, float]:
+    """(stages not good, mean held-out NRMSE over every channel): lower is better; a
+    diverged channel counts as infinite."""
+    errors = [q[k] for q in quality if q["role"] != "fit" for k in q if k.endswith("_nrmse")]
+    mean = float(np.mean(errors)) if errors and np.all(np.isfinite(errors)) else math.inf
+    return sum(not v.good for v in verdicts), mean

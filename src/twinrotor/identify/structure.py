@@ -191,9 +191,12 @@ class StructureChoice:
 
     kept: tuple[str, ...]
     decisions: dict[str, TermDecision]
-    params: Parameters
+    params: Parameters  # the returned set (``identify``: the one it used)
     bic: float
     n_held_out: int
+    terms_params: Parameters | None = None  # the base set with only the kept terms added
+    used: bool = False  # identify used the set with the terms (it validated better)
+    note: str = ""  # identify's account of the comparison
 
     def summary(self) -> str:
         lines = [f"structure: kept {', '.join(self.kept) or 'no term'} "
@@ -202,6 +205,8 @@ class StructureChoice:
             mark = "kept" if d.kept else "left out"
             coef = ", ".join(f"{k} = {v:.4g}" for k, v in d.coefficients.items())
             lines.append(f"  {d.term}: {mark}, {d.reason}" + (f" ({coef})" if coef else ""))
+        if self.note:
+            lines.append(f"  the model with the kept terms: {self.note}")
         return "\n".join(lines)
 
 
@@ -318,16 +323,18 @@ def select_structure(logs: list[Log], base: Parameters,
         bic, rss = t_bic, t_rss
     for term in candidates:
         decisions.setdefault(term, TermDecision(term, False, "not tried"))
-    params = _result_params(base, p0, kept, term_cols, base_entries, y, fit_rows,
-                            base_cols, decisions)
-    return StructureChoice(tuple(kept), {t: decisions[t] for t in candidates}, params, bic, n)
+    params, terms_params = _result_params(base, p0, kept, term_cols, base_entries, y,
+                                          fit_rows, base_cols, decisions)
+    return StructureChoice(tuple(kept), {t: decisions[t] for t in candidates}, params, bic, n,
+                           terms_params)
 
 
 def _result_params(base: Parameters, p0: np.ndarray, kept: list[str], term_cols: dict,
                    base_entries: tuple[str, ...], y: np.ndarray, fit_rows: np.ndarray,
-                   base_cols: np.ndarray, decisions: dict) -> Parameters:
+                   base_cols: np.ndarray, decisions: dict) -> tuple[Parameters, Parameters]:
     """``base`` with the kept terms' coefficients and the corrected base coefficients,
-    through the lump rule (the corrections are fitted on every row)."""
+    through the lump rule (the corrections are fitted on every row); and ``base`` with
+    the kept terms' coefficients alone (for a simulation-error fit of the rest)."""
     entries = [e for t in kept for e in term_cols[t][0]]
     cols = [base_cols] + [term_cols[t][1] for t in kept]
     a = np.column_stack(cols)
@@ -354,9 +361,10 @@ def _result_params(base: Parameters, p0: np.ndarray, kept: list[str], term_cols:
     if "lm_T2" in delta:
         target["g_s"] = p0[P.g] * p[P.lm_T2] / inertia["M11"]
     terms = term_lumps_of(base)
+    term_target: dict[str, float] = {}
     for lump, (entry, m) in TERM_TORQUE_LUMPS.items():
         if entry in delta:
             value = terms[lump] + delta[entry] / (1.0 if m is None else inertia[m])
-            target[lump] = max(value, 0.0) if entry in NON_NEGATIVE else value
-    return apply_lumps(base, target)
+            term_target[lump] = max(value, 0.0) if entry in NON_NEGATIVE else value
+    return apply_lumps(base, target | term_target), apply_lumps(base, term_target)
 
