@@ -52,10 +52,12 @@ class MeasurementChecks:
         for axis, value, want in (("psi", m.psi, self.initial[0]),
                                   ("phi", m.phi, self.initial[1])):
             if abs(value - want) > self.initial_tolerance:
+                rest = (f"; if this beam hangs at rest at {value:.3f} rad, set [initial] psi "
+                        f"= {value:.3f} in the experiment's run.toml" if axis == "psi" else "")
                 return (f"the rig starts at {axis} = {value:.4f} rad, the experiment at "
                         f"{axis} = {want:.4f} rad ([initial]; tolerance [rig] "
                         f"initial_tolerance = {self.initial_tolerance:g} rad): hold the beam "
-                        "there, then start again")
+                        f"there, then start again{rest}")
         return None
 
     def each(self, k: int, m: Measurement) -> str | None:
