@@ -37,9 +37,11 @@ class LossyRig(SimRig):
         super().__init__(cfg)
         self.silent = set(silent)
         self.period = -1  # the first read is the loop's start, period 0
+        self.true: list[np.ndarray] = []  # the plant's angles at each period
 
     def read(self):
         self.period += 1
+        self.true.append(self.plant.x[:2].copy())
         return None if self.period in self.silent else super().read()
 
 
@@ -93,17 +95,20 @@ def test_a_period_without_a_measurement_is_bridged_and_counted(tmp_path, law_inp
 
 @pytest.mark.slow
 def test_bridged_periods_track_as_the_full_stream_does(tmp_path, law_inputs):
-    """The paper scenario, 15 s at 1 kHz, 9 measurements in 10 withheld: the settled
-    errors (after 10 s) within 10 % of those with every measurement (measured: 3 % and
-    5 %; advancing the angles by the estimated rates instead: 37 % and 20 %)."""
+    """The paper scenario, 15 s at 1 kHz, 9 measurements in 10 withheld: the plant's
+    settled errors (after 10 s) within 10 % of those with every measurement (measured:
+    +4 % and -12 %; advancing the angles by the estimated rates instead: +97 % on the
+    pitch, ``studies/bridging.py``)."""
     errors = []
     for silent in (set(), {k for k in range(1, 15001) if k % 10}):
         cfg = from_dict(CONFIG).replace(duration=15.0)
+        rig = LossyRig(cfg, silent)
         out = tmp_path / f"out{len(silent)}"
-        run(LossyRig(cfg, silent), cfg, rig_settings({}, cfg.params, DT), out)
+        run(rig, cfg, rig_settings({}, cfg.params, DT), out)
         log = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
-        late = log["t"] >= 10.0
-        errors.append([np.max(np.abs(log[a] - log[f"{a}_ref"])[late]) for a in ("psi", "phi")])
+        true, late = np.array(rig.true), log["t"] >= 10.0
+        errors.append([np.max(np.abs(true[late, i] - log[f"{a}_ref"][late]))
+                       for i, a in enumerate(("psi", "phi"))])
     full, lossy = np.array(errors)
     assert np.all(lossy <= 1.1 * full), errors
 

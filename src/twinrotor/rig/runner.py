@@ -10,10 +10,10 @@ run equal to ``twinrotor.simulate`` of the same config.
 Real time degrades gracefully: a period in which no new measurement has arrived (the rig
 late, a datagram lost) is *bridged*: the controller runs on the last measurement again (its
 rate estimator predicts from it as from an encoder that has not moved) and the period is
-counted. Measured on the paper scenario at 1 kHz with 9 measurements in 10 withheld, this
-holds the tracking within 3 % (pitch) and 5 % (yaw) of the full stream; extrapolating the
-angles by the estimated rates, or feeding the Kalman filter its own prediction, loses
-20-40 % (``tests/test_rig_degrade.py``).
+counted. Measured on the paper scenario at 1 kHz with 9 measurements in 10 withheld, the
+plant's settled errors stay within +4 % (pitch) and -12 % (yaw) of the full stream's;
+advancing the angles by the estimated rates costs +97 % on the pitch, feeding the Kalman
+filter its own prediction +17 % (+82 % with 1 in 3 withheld; ``studies/bridging.py``).
 The safety stop is a wall-clock bound on the rig's side of the contract: when the newest
 measurement is older than ``[rig] lost_after`` (50 ms), 0 V and stop, whatever the rate.
 
