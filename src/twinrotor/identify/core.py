@@ -325,7 +325,10 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
     ``holdout``: leave the held-out samples of every log out of the fit and score the
     result on them (``validation``).
     ``structure`` then selects the model's structural terms the logs call for
-    (``identify.structure``) and returns the set with them.
+    (``identify.structure``), fits every stage again with the kept terms added to the
+    staged fit's set, and returns that model if it validates better on the held-out data
+    (fewer stages not good, then a lower mean held-out NRMSE), else the staged fit; the
+    comparison is in ``result.structure.note``.
     """
     base = Parameters() if base is None else base
     if free is not None:
