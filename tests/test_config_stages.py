@@ -77,9 +77,10 @@ def test_the_earlier_flat_config_loads_with_a_warning_naming_each_new_sub_table(
     assert old.controller == new.controller == CascadeRobustController(
         params=new.controller.params)
     assert len(messages) == len(stages.STAGES)
+    flat = tomllib.loads(FLAT)["controller"]
     for stage, keys in stages.STAGES.items():
         (line,) = [m for m in messages if f"[controller.{stage}]" in m]
-        assert all(k in line for k in keys), line
+        assert all(k in line for k in keys if k in flat), line  # later keys were never flat
         assert "deprecated" in line
 
 

@@ -510,11 +510,21 @@ def test_a_run_folder_can_be_overwritten_but_never_one_with_foreign_files(tmp_pa
     assert (out / "notes.txt").read_text() == "mine" and (out / "trajectory.csv").exists()
 
 
-def test_run_warns_that_cascade_robusts_predictive_stage_overruns_a_real_time_loop(tmp_path):
-    # configs/cascade-robust.toml has the stage on; a real-time run is told, by name
-    config = ROOT / "configs" / "cascade-robust.toml"
-    command = _cli("run", "--rig", "sim", "--config", str(config), "--duration", "0.05",
+def test_run_tells_a_real_time_predictive_stage_to_set_its_plan_latency(tmp_path):
+    # configs/cascade-robust.toml has the stage on with plan_latency = 0: a real-time run
+    # is told to set it; a lock-step one (--rig sim is one) has nothing to be told
+    from twinrotor.rig.cli import predictive_note
+
+    cfg = tr.config.load_config(ROOT / "configs" / "cascade-robust.toml")
+    assert "plan_latency" in predictive_note(cfg, lockstep=False)
+    assert predictive_note(cfg, lockstep=True) is None
+    later = tr.config.from_dict({**cfg.to_dict(), "controller": {
+        **cfg.to_dict()["controller"], "predictive": {
+            **cfg.to_dict()["controller"]["predictive"], "plan_latency": 0.04}}})
+    assert predictive_note(later, lockstep=False) is None
+    command = _cli("run", "--rig", "sim", "--config",
+                   str(ROOT / "configs" / "cascade-robust.toml"), "--duration", "0.05",
                    "--out", str(tmp_path / "run"))
     done = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "predictive stage is on (horizon = 3 s)" in done.stderr
+    assert "note" not in done.stderr

@@ -84,8 +84,12 @@ config groups their keys the same way):
    that cannot predict the plant, for example pinned at a stop, would only drift).
    Settings: ``model_step`` (s), ``error_every``, ``smooth_weight`` (rad/V),
    ``iterations``, ``offset_gain``; see the horizon module. Each re-plan costs about
-   30 ms of computing (a 3 s horizon, 3 iterations): fine in simulation, while a rig
-   would need the plan computed beside its 1 ms loop.
+   30 ms of computing (a 3 s horizon, 3 iterations). With ``plan_latency`` > 0 a re-plan
+   is *deferred*: asked for at the segment's start (its inputs into the request slots),
+   computed (``compute_request``), and adopted ``plan_latency`` later, the loop holding
+   the last plan's next segment meanwhile; on a real-time rig (``EXTERNAL``) the runner
+   computes the requests in a thread beside its loop (``rig.planner``), so the loop never
+   waits, and the simulation with the same latency predicts what the rig does.
 9. Gravity fit for the planning model (``fit_gravity``). On the plants the predictive
    stage alone still missed, the constant pitch offset was not the trouble: their gravity torque
    g (l_T1 m_T1 cos psi + l_T2 m_T2 sin psi) of Eq. 51 has another *slope*. l_T1 m_T1 is
@@ -108,8 +112,8 @@ rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_lim
 feed-forward flag, the error_limit pair, coulomb_band, reaction_zero, zero_floor, the
 reaction_feedforward flag and reaction_limit, then the predictive stage's horizon, segment,
 model_step, error_every, smooth_weight, iterations, offset_gain, supervise_after, switch_error,
-saturation_hold and fallback_error, and the gravity fit's fit_gravity flag (``GAINS_SIZE`` entries,
-indices below).
+saturation_hold and fallback_error, the gravity fit's fit_gravity flag, and plan_latency
+(``GAINS_SIZE`` entries, indices below).
 ``error_limit`` (rad): K_P^m of Eq. 62 acts on e_q clamped to +-error_limit (a
 saturated PD): large initial errors then ask for a bounded acceleration instead of driving
 both rotors into a saturated limit cycle.
@@ -167,7 +171,8 @@ COULOMB_BAND, ZERO_REF, ZERO_FLOOR, REACTION_FF, REACTION_LIMIT = range(20, 25)
 HORIZON, SEGMENT, MODEL_STEP, ERROR_EVERY, SMOOTH_WEIGHT, ITERATIONS = range(25, 31)
 OFFSET_GAIN, SUPERVISE_AFTER, SWITCH_ERROR, SATURATION_HOLD, FALLBACK_ERROR = range(31, 36)
 FIT_GRAVITY = 36
-GAINS_SIZE = 37
+PLAN_LATENCY = 37
+GAINS_SIZE = 38
 
 # cstate slots
 D_PSI, D_PHI, DE_M, DE_T, Z_PSI, Z_PHI = range(6)
@@ -182,7 +187,20 @@ MAX_SEGMENTS = 80
 # gravity fit: its sums [A11, A12, A22, b1, b2], then its result [dlm_T1, dlm_T2]
 GRAVITY_SUMS = PLAN + 2 * MAX_SEGMENTS
 GRAVITY_FIT = GRAVITY_SUMS + 5
-STATE_SLOTS = GRAVITY_FIT + 2
+# a re-plan deferred by plan_latency (or computed beside a real-time loop): the request's
+# inputs, and the pending plan, offsets and prediction until they are adopted
+PLAN_STATE = GRAVITY_FIT + 2  # NO_PLAN, PLAN_REQUESTED or PLAN_READY
+PLAN_AGE = PLAN_STATE + 1  # samples since the request
+EXTERNAL = PLAN_AGE + 1  # 1: the caller computes requested plans (``compute_request``)
+REQ_X = EXTERNAL + 1  # six: the state at the request
+REQ_REF = REQ_X + 6  # six: the reference sample at the request
+REQ_ULAST = REQ_REF + 6  # two: the pair held over the segment before it
+REQ_FIRST = REQ_ULAST + 2  # 1: the stage's first plan
+PEND_ACC = REQ_FIRST + 1  # four
+PEND_PRED = PEND_ACC + 4  # six
+PEND_PLAN = PEND_PRED + 6  # 2 MAX_SEGMENTS
+STATE_SLOTS = PEND_PLAN + 2 * MAX_SEGMENTS
+NO_PLAN, PLAN_REQUESTED, PLAN_READY = 0.0, 1.0, 2.0
 GRAVITY_RIDGE = 1.0  # (N m / (kg m))^2 s: prior weight of the nominal gravity in the gravity fit
 STOP_MARGIN = 0.02  # rad: samples this close to a pitch stop stay out of the fit
 HANDED_BACK = 2.0  # PREDICTING after a fall-back to the law
@@ -424,19 +442,74 @@ def _predictive(t: float, x, ref, gains, p, cstate, dt: float, u_m: float, u_t: 
         first = True
     else:
         first = False
+    n_seg = round(gains[HORIZON] / gains[SEGMENT])
+    deferred = gains[PLAN_LATENCY] > 0.0 or cstate[EXTERNAL] != 0.0
     if cstate[COUNTDOWN] <= 0.0:
-        n_seg = round(gains[HORIZON] / gains[SEGMENT])
-        seg_steps = round(gains[SEGMENT] / gains[MODEL_STEP])
-        z = cstate[PLAN:PLAN + 2 * n_seg]
-        u_last = np.array([cstate[UM_HOLD], cstate[UT_HOLD]])
-        replan(x, ref, planning_model(p, cstate), z, cstate[ACC:ACC + 4],
-               cstate[PREDICTED:PREDICTED + 6], u_last, n_seg, seg_steps,
-               round(gains[ERROR_EVERY]), gains[MODEL_STEP], gains[SMOOTH_WEIGHT],
-               round(gains[ITERATIONS]), gains[OFFSET_GAIN], first)
-        cstate[UM_HOLD], cstate[UT_HOLD] = z[0], z[n_seg]
+        if not deferred:  # the plan in the sample it is asked for
+            z = cstate[PLAN:PLAN + 2 * n_seg]
+            u_last = np.array([cstate[UM_HOLD], cstate[UT_HOLD]])
+            replan(x, ref, planning_model(p, cstate), z, cstate[ACC:ACC + 4],
+                   cstate[PREDICTED:PREDICTED + 6], u_last, n_seg,
+                   round(gains[SEGMENT] / gains[MODEL_STEP]), round(gains[ERROR_EVERY]),
+                   gains[MODEL_STEP], gains[SMOOTH_WEIGHT], round(gains[ITERATIONS]),
+                   gains[OFFSET_GAIN], first)
+            cstate[UM_HOLD], cstate[UT_HOLD] = z[0], z[n_seg]
+        elif cstate[PLAN_STATE] == NO_PLAN:  # ask, and hold the last plan's next segment
+            _request(x, ref, cstate, n_seg, first)
+            if not first and n_seg > 1:
+                cstate[UM_HOLD], cstate[UT_HOLD] = cstate[PLAN + 1], cstate[PLAN + n_seg + 1]
+            if cstate[EXTERNAL] == 0.0:
+                compute_request(cstate, gains, p)
         cstate[COUNTDOWN] = round(gains[SEGMENT] / dt)
+    if deferred and cstate[PLAN_STATE] != NO_PLAN:
+        latency = round(gains[PLAN_LATENCY] / dt)
+        if cstate[PLAN_STATE] == PLAN_READY and cstate[PLAN_AGE] >= latency:
+            _adopt(cstate, n_seg)
+        else:
+            cstate[PLAN_AGE] += 1.0
     cstate[COUNTDOWN] -= 1.0
     return cstate[UM_HOLD], cstate[UT_HOLD], 0
+
+
+@njit(cache=True, error_model="numpy")
+def _request(x, ref, cstate, n_seg: int, first: bool) -> None:
+    """A re-plan's inputs into the request slots, the current plan, offsets and
+    prediction copied to the pending ones (which the re-plan then moves)."""
+    cstate[REQ_X:REQ_X + 6] = x[:6]
+    cstate[REQ_REF:REQ_REF + 6] = ref[:6]
+    cstate[REQ_ULAST], cstate[REQ_ULAST + 1] = cstate[UM_HOLD], cstate[UT_HOLD]
+    cstate[REQ_FIRST] = 1.0 if first else 0.0
+    cstate[PEND_ACC:PEND_ACC + 4] = cstate[ACC:ACC + 4]
+    cstate[PEND_PRED:PEND_PRED + 6] = cstate[PREDICTED:PREDICTED + 6]
+    cstate[PEND_PLAN:PEND_PLAN + 2 * n_seg] = cstate[PLAN:PLAN + 2 * n_seg]
+    cstate[PLAN_STATE], cstate[PLAN_AGE] = PLAN_REQUESTED, 0.0
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def compute_request(cstate, gains, p) -> None:
+    """The requested re-plan (``replan`` on the request and pending slots), marked ready.
+
+    Releases the GIL: a real-time loop runs it in a thread of its own on a copy of
+    ``cstate`` (``rig.planner``) and hands the pending slots back."""
+    n_seg = round(gains[HORIZON] / gains[SEGMENT])
+    replan(cstate[REQ_X:REQ_X + 6], cstate[REQ_REF:REQ_REF + 6], planning_model(p, cstate),
+           cstate[PEND_PLAN:PEND_PLAN + 2 * n_seg], cstate[PEND_ACC:PEND_ACC + 4],
+           cstate[PEND_PRED:PEND_PRED + 6], cstate[REQ_ULAST:REQ_ULAST + 2].copy(), n_seg,
+           round(gains[SEGMENT] / gains[MODEL_STEP]), round(gains[ERROR_EVERY]),
+           gains[MODEL_STEP], gains[SMOOTH_WEIGHT], round(gains[ITERATIONS]),
+           gains[OFFSET_GAIN], cstate[REQ_FIRST] != 0.0)
+    cstate[PLAN_STATE] = PLAN_READY
+
+
+@njit(cache=True, error_model="numpy")
+def _adopt(cstate, n_seg: int) -> None:
+    """The pending plan, offsets and prediction become the current ones; hold its first
+    segment's pair for the rest of the segment."""
+    cstate[PLAN:PLAN + 2 * n_seg] = cstate[PEND_PLAN:PEND_PLAN + 2 * n_seg]
+    cstate[ACC:ACC + 4] = cstate[PEND_ACC:PEND_ACC + 4]
+    cstate[PREDICTED:PREDICTED + 6] = cstate[PEND_PRED:PEND_PRED + 6]
+    cstate[UM_HOLD], cstate[UT_HOLD] = cstate[PLAN], cstate[PLAN + n_seg]
+    cstate[PLAN_STATE] = NO_PLAN
 
 
 @njit(cache=True, error_model="numpy", _nrt=True)  # allocates (_feedforward)

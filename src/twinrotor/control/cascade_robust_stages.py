@@ -33,7 +33,7 @@ STAGES: dict[str, tuple[str, ...]] = {
     "reaction": ("reaction_feedforward", "reaction_limit", "reaction_zero", "zero_floor"),
     "predictive": ("horizon", "segment", "model_step", "error_every", "smooth_weight",
                    "iterations", "offset_gain", "supervise_after", "switch_error",
-                   "saturation_hold", "fallback_error", "fit_gravity"),
+                   "saturation_hold", "fallback_error", "fit_gravity", "plan_latency"),
 }
 #: field -> its sub-table
 STAGE_OF: dict[str, str] = {key: stage for stage, keys in STAGES.items() for key in keys}

@@ -300,6 +300,10 @@ class CascadeRobustController(CascadeController):
                                          "for good", "rad", gt=0)] = 0.5
     fit_gravity: Annotated[bool, key("fit the gravity torque's two coefficients to the law's "
                                      "torque estimates and plan on the fitted model")] = True
+    plan_latency: Annotated[float, key(
+        "time a re-plan takes to arrive: the loop holds the last plan meanwhile (0: at "
+        "once; on a real-time rig the plans are computed beside the loop, set it to "
+        "their measured time so that a simulation predicts the rig)", "s", ge=0)] = 0.0
     kind = dispatch.CASCADE_ROBUST
     name = "cascade-robust"
 
@@ -331,7 +335,8 @@ class CascadeRobustController(CascadeController):
 
     def _check_predictive(self) -> None:
         """The predictive stage's settings: finite, in range, and a plan that fits ``cstate``."""
-        for name in ("horizon", "supervise_after", "saturation_hold", "smooth_weight"):
+        for name in ("horizon", "supervise_after", "saturation_hold", "smooth_weight",
+                     "plan_latency"):
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name!r} must be >= 0 and finite, got {getattr(self, name)!r}")
@@ -349,6 +354,10 @@ class CascadeRobustController(CascadeController):
         object.__setattr__(self, "offset_gain", gain)
         if self.horizon == 0.0:
             return
+        if self.plan_latency >= self.segment:
+            raise ValueError(f"'plan_latency' must be shorter than 'segment' (a plan must "
+                             f"arrive within its segment), got {self.plan_latency!r} >= "
+                             f"{self.segment!r}")
         segments = self.horizon / self.segment
         if not np.isfinite(segments) or abs(segments - round(segments)) > 1e-9 * segments or not (
                 1 <= round(segments) <= MAX_SEGMENTS):
@@ -369,7 +378,8 @@ class CascadeRobustController(CascadeController):
              float(self.reaction_feedforward), self.reaction_limit, self.horizon,
              self.segment, self.model_step, self.error_every, self.smooth_weight,
              self.iterations, self.offset_gain, self.supervise_after, self.switch_error,
-             self.saturation_hold, self.fallback_error, float(self.fit_gravity)]  # fmt: skip
+             self.saturation_hold, self.fallback_error, float(self.fit_gravity),
+             self.plan_latency]  # fmt: skip
         return np.array(g, dtype=np.float64)
 
 

@@ -158,6 +158,18 @@ def _announce_experiment(path: Path, cfg, safety) -> None:
     sys.stdout.flush()
 
 
+def predictive_note(cfg, *, lockstep: bool) -> str | None:
+    """What a real-time run of cascade-robust's predictive stage without a plan_latency
+    should know (None: nothing)."""
+    ctrl = cfg.controller
+    if lockstep or getattr(ctrl, "horizon", 0.0) == 0.0 or ctrl.plan_latency > 0.0:
+        return None
+    return ("cascade-robust's predictive stage re-plans beside the loop (about 30 ms a "
+            "plan) and uses each plan once it arrives; set [controller.predictive] "
+            "plan_latency to about the plan_time_max_s of timing.json so that a simulation "
+            "of the config predicts the rig")
+
+
 def _timing_line(report: dict, cfg) -> str:
     """The final line's account of the run's timing (in lock-step: none, the rig paces it)."""
     head = f"{report['periods']} periods at {1 / cfg.dt:g} Hz"
@@ -186,12 +198,9 @@ def _run(args: argparse.Namespace) -> int:
     config = _run_config(args)
     cfg = measured_only(resolve_config(config, duration=args.duration))
     check_run(cfg.n_steps, cfg.dt, args.out)  # the log's size, before the rig is opened
-    if getattr(cfg.controller, "horizon", 0.0) > 0.0 and not args.lockstep:
-        print("twinrotor run: warning: cascade-robust's predictive stage is on (horizon = "
-              f"{cfg.controller.horizon:g} s): a re-plan takes about 30 ms, so once it takes "
-              "over the loop overruns its period; set horizon = 0 in [controller.predictive] "
-              "on a rig",
-              file=sys.stderr)
+    note = predictive_note(cfg, lockstep=args.lockstep or args.rig == "sim")
+    if note:
+        print(f"twinrotor run: note: {note}", file=sys.stderr)
     safety = load_rig_settings(config, cfg.params, cfg.dt)
     inputs = input_files(config, cfg)
     # before the rig is opened; the run checks again, holding the folder's lock, and an

@@ -236,6 +236,7 @@ class RunLog:
     to the :class:`LogWriter` about every :data:`BLOCK_S` s of the run, the first at once."""
 
     def __init__(self, writer: LogWriter | None, dt: float, n_columns: int) -> None:
+        self.planner: dict = {}  # the predictive stage's re-plans (rig.planner)
         self.writer = writer
         self.block_rows = int(min(max(1, math.ceil(BLOCK_S / dt)), MAX_BLOCK_ROWS))
         self.n_columns = n_columns

@@ -45,6 +45,7 @@ from twinrotor.rig.checks import MeasurementChecks, measurement_checks
 from twinrotor.rig.kernels import control_from_measurement
 from twinrotor.rig.log import FILES as LOG_FILES
 from twinrotor.rig.log import LogWriter, RunLog
+from twinrotor.rig.planner import Planner
 from twinrotor.rig.protocol import Measurement
 from twinrotor.rig.sensors import RigSensors, rig_sensors
 from twinrotor.rig.settings import RigSettings
@@ -119,6 +120,20 @@ def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
     kind, gains, p_ctrl, cstate = controller
     control_from_measurement(0, 0.0, 0.0, 0.0, 0.0, (kind, gains, p_ctrl, cstate.copy()),
                              reference, cfg.dt, opts, new_scratch(0))  # compile or load now
+    planner = Planner(controller, cfg.dt) if not rig.lockstep else None
+    try:
+        _periods(rig, cfg, safety, log, on_start, sensors, checks, controller, reference,
+                 opts, planner)
+    finally:
+        if planner is not None:
+            planner.close()
+            log.planner = planner.stats()
+
+
+def _periods(rig, cfg, safety, log, on_start, sensors, checks, controller, reference, opts,
+             planner) -> None:
+    """The loop's periods (``run_loop``); ``planner``: the predictive stage's re-plans
+    beside the loop (real time), or None."""
     scratch = new_scratch(0)
     xm, ref, diag = scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF], scratch[SCRATCH_DIAG]
     dt, n = cfg.dt, cfg.n_steps
@@ -154,8 +169,12 @@ def run_loop(rig: Rig, cfg: SimulationConfig, safety: RigSettings, log: RunLog,
                 rig.stop()
                 raise RunStopped(f"soft limit: {axis} = {value:.4f} rad outside "
                                  f"[{lo:g}, {hi:g}] rad at t = {k * dt:.3f} s")
+        if planner is not None:
+            planner.before()
         raw_m, raw_t, status = control_from_measurement(
             k, m.psi, m.phi, m.omega_m, m.omega_t, controller, reference, dt, opts, scratch)
+        if planner is not None:
+            planner.after()
         if status != L.STATUS_OK:
             raise RunStopped(f"controller: {STATUS_MESSAGES.get(status, status)}")
         u = [_clamp(raw_m, safety.u_max), _clamp(raw_t, safety.u_max)]
@@ -217,6 +236,8 @@ def finish_log(log: RunLog, rig: Rig, cfg: SimulationConfig, folder: LiveFolder)
     finally:
         report = log.writer.stats.report(log.reason, cfg.dt, rig.stats(),
                                          lockstep=rig.lockstep)
+        if log.planner:
+            report["predictive"] = log.planner
         if folder.published:
             (folder.dir / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
             # a later --overwrite may replace the folder only because it lists what we wrote
