@@ -575,3 +575,34 @@ def test_cascade_robust_runs_in_the_browser_and_the_label_follows(page):
     page.locator(".text-error_every-0 input").wait_for(state="visible")
     assert page.locator(".text-error_every-0 input").input_value() == "4"
     page.screenshot(path=IMAGES / "app-cascade-robust.png", full_page=True)
+
+
+def _open(browser, server, width: int, height: int):
+    """A fresh session in a window of width × height px, once its first run is drawn."""
+    ctx = browser.new_context(viewport={"width": width, "height": height})
+    pg = ctx.new_page()
+    pg.set_default_timeout(60_000)
+    pg.goto(server, timeout=120_000)
+    pg.wait_for_function(f"() => {_CURVES} && {_CURVES}.data.psi.length > 0")
+    pg.locator("tr[data-metric] td[data-value]").first.wait_for()
+    return ctx, pg
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("width", "height"), [(1280, 720), (1920, 1080)])
+def test_the_page_fits_the_window_without_horizontal_scrolling(browser, server, width, height):
+    """The document is no wider than the window, and the poles, the metrics and every
+    plot lie inside it."""
+    ctx, pg = _open(browser, server, width, height)
+    try:
+        pg.locator(".poles-pane table").first.wait_for()
+        assert pg.evaluate("() => document.documentElement.scrollWidth") <= width
+        boxes = [pg.locator(".poles-pane").bounding_box(),
+                 pg.locator(".metrics-pane").bounding_box(),
+                 *[pg.locator(".bk-Figure, .bk-figure").nth(i).bounding_box()
+                   for i in range(pg.locator(".bk-Figure, .bk-figure").count())]]
+        assert len(boxes) >= 2 + 5
+        for box in boxes:
+            assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width, box
+    finally:
+        ctx.close()

@@ -29,6 +29,7 @@ from twinrotor.app.views import MAX_PINS, TimePlots, metrics_html, poles_html
 __all__ = ["TuningApp"]
 
 PROGRESS_AFTER = 0.3  # s of expected wall time
+CONTROLS_WIDTH = 330  # px of the controls column
 RUN_ERRORS = (RuntimeError, ConfigError, ParameterError, ValueError)  # SimulationDiverged,
 # ControllerError are RuntimeErrors; every message is the library's own
 
@@ -58,7 +59,8 @@ class TuningApp:
                                   styles={"font-size": "14px"})
         self.timing = pn.pane.HTML("", css_classes=["run-timing"],
                                    styles={"font-size": "11px", "color": "#555"})
-        self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS])
+        self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS],
+                                    width=330, styles={"overflow-x": "auto"})  # pins scroll
         self.poles = pn.pane.HTML("", css_classes=["poles-pane"], stylesheets=[CSS])
         self.export = Export()
         self.pin_button = pn.widgets.Button(label="Pin this run", color="primary",
@@ -195,6 +197,15 @@ class TuningApp:
         self.metrics.object = metrics_html(self.current, self.pins)
 
     # -- layout -------------------------------------------------------------------------
+    def _top_row(self) -> pn.Row:
+        """The rig, then metrics and poles side by side; the poles go under the metrics when
+        the window is too narrow for both."""
+        metrics = pn.Column("### Metrics", self.metrics,
+                            pn.Row(self.pin_button, self.clear_button), width=340)
+        poles = pn.Column("### Poles of the linearization", self.poles, width=380)
+        tables = pn.FlexBox(metrics, poles, flex_wrap="wrap", sizing_mode="stretch_width")
+        return pn.Row(self.rig.panel(), tables, sizing_mode="stretch_width")
+
     def panel(self) -> pn.viewable.Viewable:
         header = pn.pane.HTML(
             "<h2 style='margin:4px 0'>twinrotor: tune the TRMS cascade</h2>"
@@ -204,12 +215,7 @@ class TuningApp:
         )
         right = pn.Column(
             self.shown,
-            pn.Row(
-                self.rig.panel(),
-                pn.Column("### Metrics", self.metrics,
-                          pn.Row(self.pin_button, self.clear_button)),
-                pn.Column("### Poles of the linearization", self.poles),
-            ),
+            self._top_row(),
             self.status,
             pn.Row(self.progress, self.progress_text),
             *[pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.plots.figures],
@@ -217,6 +223,6 @@ class TuningApp:
             self.export.panel(),
             sizing_mode="stretch_width",
         )
-        left = pn.Column(self.controls.panel(), width=380)
+        left = pn.Column(self.controls.panel(), width=CONTROLS_WIDTH)
         return pn.Column(header, pn.Row(left, right, sizing_mode="stretch_width"),
                          sizing_mode="stretch_width")
