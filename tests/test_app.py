@@ -606,3 +606,57 @@ def test_the_page_fits_the_window_without_horizontal_scrolling(browser, server, 
             assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width, box
     finally:
         ctx.close()
+
+
+_WATCH_BUSY = """() => {
+  const doc = Bokeh.documents[0];
+  const busy = [...doc._all_models.values()]
+    .find(m => m.css_classes && m.css_classes.includes('run-busy'));
+  const gains = [...doc._all_models.values()]
+    .find(m => m.css_classes && m.css_classes.includes('gains-box'));
+  const curves = doc.get_model_by_name('curves');
+  const seen = window._busy = {t0: performance.now(), shown: null, hidden: null, data: null,
+                               widgets: null, box: null};
+  const now = () => performance.now() - seen.t0;
+  busy.property('visible').change.connect(() => {
+    if (busy.visible && seen.shown === null) {
+      seen.shown = now();
+      const r = Bokeh.index.find_one(busy).el.getBoundingClientRect();
+      seen.box = {x: r.x, y: r.y, width: r.width, height: r.height};
+    }
+    if (!busy.visible && seen.shown !== null && seen.hidden === null) seen.hidden = now();
+  });
+  curves.properties.data.change.connect(() => { if (seen.data === null) seen.data = now(); });
+  gains.property('children').change.connect(() => {
+    if (seen.widgets === null) seen.widgets = now();
+  });
+}"""
+
+
+@pytest.mark.slow
+def test_a_controller_switch_shows_the_busy_sign_until_its_run_is_drawn(browser, server):
+    """Switching the controller (widgets rebuilt, then a run) shows the busy sign in the
+    window's corner, scrolled to the plots or not, from before the new widgets arrive until
+    the run has ended; ms from the switch are printed (``-s``)."""
+    ctx, pg = _open(browser, server, 1280, 720)
+    try:
+        pg.mouse.wheel(0, 3000)  # down at the plots
+        pg.evaluate(_WATCH_BUSY)
+        pg.locator(".select-controller select").select_option("cascade-robust")
+        pg.locator(".plots-controller [data-controller='cascade-robust']").wait_for(
+            state="attached", timeout=120_000)
+        pg.locator(".run-busy").first.wait_for(state="hidden", timeout=120_000)
+        pg.wait_for_function("() => window._busy.data !== null")
+        seen = pg.evaluate("() => window._busy")
+        assert seen["shown"] is not None, "the busy sign never appeared"
+        box = seen["box"]  # where the sign was drawn when it appeared: in the window
+        assert box["width"] > 100 and box["height"] > 10, box
+        assert box["y"] >= 0 and box["y"] + box["height"] <= 720, box
+        assert box["x"] >= 0 and box["x"] + box["width"] <= 1280, box
+        print(f"busy sign: shown {seen['shown']:.0f} ms, new widgets {seen['widgets']:.0f} ms, "
+              f"hidden {seen['hidden']:.0f} ms, new curves {seen['data']:.0f} ms after the switch")
+        # up before the new controller's widgets are built, the slow part of a switch
+        assert seen["shown"] is not None and seen["shown"] < seen["widgets"] < seen["data"]
+        assert seen["hidden"] is not None and seen["hidden"] > seen["shown"]
+    finally:
+        ctx.close()

@@ -118,20 +118,24 @@ class NumberField:
 class Controls:
     """Every input of the page; ``settings()`` reads them, ``on_change()`` fires on edits."""
 
-    def __init__(self, on_change: Callable[[], None]) -> None:
+    def __init__(self, on_change: Callable[[], None],
+                 defer: Callable[[Callable[[], None]], None] | None = None) -> None:
+        """``defer(fn)`` runs a rebuild of widgets (``fn``) later, after the page has
+        shown that it is busy; by default at once."""
         self._on_change = on_change
+        self._defer = defer or (lambda fn: fn())
         self.kind = pn.widgets.Select(
             label="Controller", options=feedback_controllers(), value="cascade",
             css_classes=["select-controller"],
         )  # fmt: skip
-        self.kind.param.watch(lambda _: self._rebuild_gains(), "value")
-        self.gains_box = pn.Column(sizing_mode="stretch_width")
+        self.kind.param.watch(lambda _: self._defer(self._rebuild_gains), "value")
+        self.gains_box = pn.Column(sizing_mode="stretch_width", css_classes=["gains-box"])
         self.reset = pn.widgets.Button(label="Reset to the paper's gains", color="light")
-        self.reset.on_click(lambda _: self._rebuild_gains())
+        self.reset.on_click(lambda _: self._defer(self._rebuild_gains))
         self.reference = pn.widgets.Select(
             label="Reference", options=["paper", "step", "multisine", "constant"], value="paper"
         )
-        self.reference.param.watch(lambda _: self._rebuild_reference(), "value")
+        self.reference.param.watch(lambda _: self._defer(self._rebuild_reference), "value")
         self.reference_box = pn.Column(sizing_mode="stretch_width")
         self.duration = NumberField("Duration [s]", 60, 1, 400, "s", self._changed, True,
                                     name="duration")  # fmt: skip
@@ -164,6 +168,7 @@ class Controls:
             label="Rate estimator", options=["exact (simulator only; no estimator yet)"],
             disabled=True,
         )  # fmt: skip
+        self.gains_kind = self.kind.value
         self.gain_fields: dict[str, list[NumberField] | list[pn.widgets.Checkbox]] = {}
         self.reference_fields: dict[str, NumberField] = {}
         self._quiet = True
@@ -177,6 +182,7 @@ class Controls:
 
     # -- controller ---------------------------------------------------------------------
     def _rebuild_gains(self) -> None:
+        self.gains_kind = self.kind.value  # the controller the gain widgets belong to
         self.gain_fields = {}
         rows: list = []
         groups: dict[str, list] = {}
@@ -229,7 +235,7 @@ class Controls:
 
     def gains(self) -> dict[str, object]:
         out: dict[str, object] = {}
-        for f in controller_fields(self.kind.value):
+        for f in controller_fields(self.gains_kind):
             widgets = self.gain_fields[f.name]
             values = [w.value for w in widgets]
             out[f.name] = values[0] if f.kind in ("flag", "scalar") else values
@@ -259,6 +265,7 @@ class Controls:
     }
 
     def _rebuild_reference(self) -> None:
+        self.reference_kind = self.reference.value  # the kind the fields belong to
         self.reference_fields = {
             key: NumberField(f"{label} [{unit}]", v, lo, hi, unit, self._changed,
                              name=f"ref-{key}")
@@ -269,7 +276,7 @@ class Controls:
 
     def reference_args(self) -> dict[str, object]:
         v = {k: f.value for k, f in self.reference_fields.items()}
-        kind = self.reference.value
+        kind = self.reference_kind
         if kind == "step":
             rise = v.pop("rise")
             return v | {"psi_rise": rise, "phi_rise": rise}
@@ -285,8 +292,8 @@ class Controls:
     def settings(self) -> Settings:
         errors = {n: f.value / 100.0 for n, f in self.errors.items() if f.value}
         return Settings(
-            controller=self.kind.value, gains=self.gains(),
-            reference=self.reference.value, reference_args=self.reference_args(),
+            controller=self.gains_kind, gains=self.gains(),
+            reference=self.reference_kind, reference_args=self.reference_args(),
             duration=float(self.duration.value), dt=self.dt.value / 1000.0,
             spread=self.spread.value / 100.0, seed=int(self.seed.value), errors=errors,
             noise_psi=self.noise_psi.value / 1000.0, noise_phi=self.noise_phi.value / 1000.0,

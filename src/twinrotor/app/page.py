@@ -3,9 +3,10 @@
 Every input change reruns the whole compiled simulation (``runs.run``). Widget callbacks
 may run outside the Bokeh document's lock, so every change of a Bokeh model (plots, rig)
 happens in a next-tick callback of the session (``_soon``), which holds it; changes that
-arrive while one is pending are merged into it. A run expected to take longer than
-:data:`PROGRESS_AFTER` shows a progress bar first: the bar is sent to the browser, then
-the run starts on the tick after. A run that fails (a diverging state,
+arrive while one is pending are merged into it. Every run shows a busy sign first (in
+the window's corner, with the expected time once the last run's speed says it is longer
+than :data:`PROGRESS_AFTER`): the sign is sent to the browser, then the run starts on the
+tick after, and the sign goes when the run has ended. A run that fails (a diverging state,
 a controller error, a config the library refuses) leaves the last good run on screen and
 shows the simulator's message above the plots, naming the controller of the run shown;
 a label above the rig always names it (it changes only when a run succeeds). A successful
@@ -30,6 +31,11 @@ __all__ = ["TuningApp"]
 
 PROGRESS_AFTER = 0.3  # s of expected wall time
 CONTROLS_WIDTH = 330  # px of the controls column
+REBUILD_AFTER_MS = 100  # between the busy sign and a rebuild of the controls
+#: the busy sign stays in the window's top right corner, wherever the page is scrolled
+BUSY_STYLE = {"position": "fixed", "top": "8px", "right": "16px", "z-index": "1000",
+              "background": "#fff8e1", "border": "1px solid #f0c36d", "border-radius": "4px",
+              "padding": "4px 10px", "box-shadow": "0 1px 4px rgba(0,0,0,0.2)"}  # fmt: skip
 RUN_ERRORS = (RuntimeError, ConfigError, ParameterError, ValueError)  # SimulationDiverged,
 # ControllerError are RuntimeErrors; every message is the library's own
 
@@ -52,9 +58,11 @@ class TuningApp:
         self._seconds_per_sim_second = 0.002
         self.status = pn.pane.Alert("", alert_type="danger", visible=False,
                                     css_classes=["run-error"], sizing_mode="stretch_width")
-        self.progress = pn.indicators.Progress(active=True, visible=False, width=300,
+        self.progress = pn.indicators.Progress(active=True, width=200,
                                                css_classes=["run-progress"])  # fmt: skip
-        self.progress_text = pn.pane.HTML("", visible=False)
+        self.progress_text = pn.pane.HTML("", styles={"font-size": "13px"})
+        self.busy = pn.Row(self.progress, self.progress_text, visible=False,
+                           css_classes=["run-busy"], styles=BUSY_STYLE)  # fmt: skip
         self.shown = pn.pane.HTML("", css_classes=["plots-controller"],
                                   styles={"font-size": "14px"})
         self.timing = pn.pane.HTML("", css_classes=["run-timing"],
@@ -72,13 +80,15 @@ class TuningApp:
         self._pending: set[str] = set()
         self.plots = TimePlots(self.nominal.u_max)
         self.rig = RigAnimation(self.nominal, self._frame, self._soon)
-        self.controls = Controls(self.request_run)
+        self.controls = Controls(self.request_run,
+                                 lambda fn: self._busy_then(fn, REBUILD_AFTER_MS))
         self._last_pole_point: tuple[float, float] | None = None
         self._do_run()
 
-    def _soon(self, fn: Callable[[], None]) -> None:
-        """Run ``fn`` with the document's lock: on the next tick in a server session (once,
-        however often it is asked for before then), at once elsewhere (Jupyter, tests)."""
+    def _soon(self, fn: Callable[[], None], after_ms: int = 0) -> None:
+        """Run ``fn`` with the document's lock: on the next tick (or ``after_ms`` later) in a
+        server session (once, however often it is asked for before then), at once elsewhere
+        (Jupyter, tests)."""
         doc = self._doc
         if doc is None or doc.session_context is None:
             fn()
@@ -92,24 +102,32 @@ class TuningApp:
             self._pending.discard(key)
             fn()
 
-        doc.add_next_tick_callback(tick)
+        if after_ms:
+            doc.add_timeout_callback(tick, after_ms)
+        else:
+            doc.add_next_tick_callback(tick)
 
     # -- runs ---------------------------------------------------------------------------
     def request_run(self) -> None:
         self._soon(self._start_run)
 
     def _start_run(self) -> None:
-        settings = self.controls.settings()
-        expected = self._seconds_per_sim_second * settings.duration
-        if expected > PROGRESS_AFTER and self._doc is not None:
-            self.progress.visible = self.progress_text.visible = True
-            self.progress_text.object = (
-                f"simulating {settings.duration:g} s at dt = {settings.dt * 1000:g} ms "
-                f"(about {expected:.1f} s) …"
-            )
-            self._soon(self._do_run)
-        else:
-            self._do_run()
+        """Show the busy sign, then run on the next tick (so the sign reaches the browser
+        before the run blocks the server)."""
+        self._busy_then(self._do_run)
+
+    def _busy_then(self, fn: Callable[[], None], after_ms: int = 0) -> None:
+        """Show the busy sign, then run ``fn`` on the next tick (or ``after_ms`` later): a run,
+        or a rebuild of the controls (a controller switch makes dozens of widgets, whose
+        drawing holds up the browser: the pause lets it draw the sign first)."""
+        c = self.controls
+        duration, dt = float(c.duration.value), c.dt.value
+        expected = self._seconds_per_sim_second * duration
+        about = f" (about {expected:.1f} s)" if expected > PROGRESS_AFTER else ""
+        self.progress_text.object = (f"<span>simulating {duration:g} s of {c.kind.value} at "
+                                     f"dt = {dt:g} ms{about} …</span>")  # fmt: skip
+        self.busy.visible = True
+        self._soon(fn, after_ms)
 
     def _do_run(self) -> None:
         settings = self.controls.settings()
@@ -120,7 +138,7 @@ class TuningApp:
             self._fail(exc)
             return
         finally:
-            self.progress.visible = self.progress_text.visible = False
+            self.busy.visible = False
         wall = time.perf_counter() - start
         self._seconds_per_sim_second = max(wall, 1e-3) / settings.duration
         self.current = run
@@ -214,10 +232,10 @@ class TuningApp:
             "it exactly.</span>"
         )
         right = pn.Column(
+            self.busy,
             self.shown,
             self._top_row(),
             self.status,
-            pn.Row(self.progress, self.progress_text),
             *[pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.plots.figures],
             self.timing,
             self.export.panel(),
