@@ -130,6 +130,13 @@ class TuningApp:
         self._soon(fn, after_ms)
 
     def _do_run(self) -> None:
+        """Run and show the run; the busy sign goes once everything is sent."""
+        try:
+            self._run_and_show()
+        finally:
+            self.busy.visible = False
+
+    def _run_and_show(self) -> None:
         settings = self.controls.settings()
         start = time.perf_counter()
         try:
@@ -137,8 +144,6 @@ class TuningApp:
         except RUN_ERRORS as exc:
             self._fail(exc)
             return
-        finally:
-            self.busy.visible = False
         wall = time.perf_counter() - start
         self._seconds_per_sim_second = max(wall, 1e-3) / settings.duration
         self.current = run
