@@ -660,3 +660,65 @@ def test_a_controller_switch_shows_the_busy_sign_until_its_run_is_drawn(browser,
         assert seen["hidden"] is not None and seen["hidden"] > seen["shown"]
     finally:
         ctx.close()
+
+
+def test_the_controls_come_back_from_their_query():
+    """url_state() read back by a new set of controls gives the same settings, for a
+    staged design with a flag, a reference kind and the selects; a bad value is refused."""
+    pytest.importorskip("panel")
+    from twinrotor.app.controls import Controls
+
+    c = Controls(lambda: None)
+    assert c.url_state() == {"controller": "cascade"}
+    c.kind.value = "cascade-robust"
+    c.gain_fields["kp_e"][1].text.value = "7.5"
+    c.gain_fields["feedforward"][0].value = not c.gain_fields["feedforward"][0].value
+    c.reference.value = "step"
+    c.reference_fields["psi_end"].text.value = "0.3"
+    c.spread.text.value, c.dt.value, c.encoder.value = "10", 2.0, 1024
+    state = c.url_state()
+    assert state["kp_e"] == "10.5,7.5" and state["ref.psi_end"] == "0.3"
+    again = Controls(lambda: None, initial=state)
+    assert again.settings() == c.settings() and again.url_state() == state
+    assert again.settings() != Controls(lambda: None).settings()
+    bad = Controls(lambda: None, initial={"controller": "nope", "kp_e": "99,1"})
+    assert bad.settings().controller == "cascade" and bad.settings().gains["kp_e"] == [10.5, 1.0]
+    assert "refused: 99" in bad.gain_fields["kp_e"][0].message.object
+
+
+@pytest.mark.slow
+def test_the_address_holds_the_state_and_opening_it_reproduces_the_page(browser, server):
+    """After a few changes the address bar holds them; the same address in a new tab shows
+    the same controls, the same plotted ψ and the same metrics."""
+    ctx, pg = _open(browser, server, 1500, 1250)
+    try:
+        before, rms = _sum(pg), _rms(pg)
+        pg.locator(".select-reference select").select_option("constant")
+        _wait_for_new_run(pg, before, rms)
+        pg.get_by_text("Plant vs the controller's model").click()
+        for css, value in ((".text-ref-psi input", "0.3"), (".text-kp_e-1 input", "7.5"),
+                           (".text-spread input", "10"), (".text-seed input", "3")):
+            before, rms = _sum(pg), _rms(pg)
+            pg.locator(css).fill(value)
+            pg.locator(css).press("Enter")
+            _wait_for_new_run(pg, before, rms)
+        pg.wait_for_function("() => location.search.includes('seed=3')")
+        url, shown, psi = pg.url, _metrics(pg), _sum(pg)
+        for part in ("controller=cascade", "reference=constant", "ref.psi=0.3",
+                     "kp_e=10.5,7.5", "spread=10", "seed=3"):
+            assert part in url, (part, url)
+    finally:
+        ctx.close()
+    ctx, pg = _open(browser, server, 1500, 1250)
+    try:
+        pg.goto(url, timeout=120_000)
+        pg.wait_for_function(f"() => {_CURVES} && {_CURVES}.data.psi.length > 0")
+        pg.locator("tr[data-metric] td[data-value]").first.wait_for()
+        assert pg.locator(".select-reference select").input_value() == "constant"
+        assert pg.locator(".text-kp_e-1 input").input_value() == "7.5"
+        assert pg.locator(".text-ref-psi input").input_value() == "0.3"
+        np.testing.assert_equal(_metrics(pg), shown)  # NaN (never settled) equals NaN
+        assert _sum(pg) == psi
+        assert pg.url == url
+    finally:
+        ctx.close()

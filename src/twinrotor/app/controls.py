@@ -13,7 +13,7 @@ sensors, and turns them into :class:`~twinrotor.app.runs.Settings`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import ClassVar
 
 import panel as pn
@@ -44,6 +44,17 @@ def _fmt(value: float) -> str:
     return f"{value:.6g}"
 
 
+def _choice(value: str | None, options, default):
+    """``value`` if it names one of ``options`` (as its text), else ``default``."""
+    by_text = {str(o): o for o in options}
+    return by_text.get(value, default) if value is not None else default
+
+
+def _text(value: float | bool) -> str:
+    """A number's or a check box's value as query text."""
+    return str(int(value)) if isinstance(value, bool) else _fmt(value)
+
+
 class NumberField:
     """A value in [lo, hi] set by a slider or typed; ``on_change()`` runs after a change."""
 
@@ -52,6 +63,7 @@ class NumberField:
                  name: str = "") -> None:  # fmt: skip
         self.lo, self.hi, self.unit, self.integer = lo, hi, unit, integer
         self.value = int(value) if integer else float(value)
+        self.default = self.value
         self._on_change = on_change
         self._reverting = False
         step = _step(lo, hi, integer)
@@ -119,22 +131,28 @@ class Controls:
     """Every input of the page; ``settings()`` reads them, ``on_change()`` fires on edits."""
 
     def __init__(self, on_change: Callable[[], None],
-                 defer: Callable[[Callable[[], None]], None] | None = None) -> None:
+                 defer: Callable[[Callable[[], None]], None] | None = None,
+                 initial: Mapping[str, str] | None = None) -> None:  # fmt: skip
         """``defer(fn)`` runs a rebuild of widgets (``fn``) later, after the page has
-        shown that it is busy; by default at once."""
+        shown that it is busy; by default at once. ``initial`` is a page address's query
+        (:meth:`url_state`): the controls start with its values."""
+        initial = dict(initial or {})
         self._on_change = on_change
         self._defer = defer or (lambda fn: fn())
+        kinds = feedback_controllers()
         self.kind = pn.widgets.Select(
-            label="Controller", options=feedback_controllers(), value="cascade",
-            css_classes=["select-controller"],
+            label="Controller", options=kinds, css_classes=["select-controller"],
+            value=_choice(initial.get("controller"), kinds, "cascade"),
         )  # fmt: skip
         self.kind.param.watch(lambda _: self._defer(self._rebuild_gains), "value")
         self.gains_box = pn.Column(sizing_mode="stretch_width", css_classes=["gains-box"])
         self.reset = pn.widgets.Button(label="Reset to the paper's gains", color="light")
         self.reset.on_click(lambda _: self._defer(self._rebuild_gains))
+        references = list(self._REFERENCE_FIELDS)
         self.reference = pn.widgets.Select(
-            label="Reference", options=["paper", "step", "multisine", "constant"], value="paper"
-        )
+            label="Reference", options=references, css_classes=["select-reference"],
+            value=_choice(initial.get("reference"), references, "paper"),
+        )  # fmt: skip
         self.reference.param.watch(lambda _: self._defer(self._rebuild_reference), "value")
         self.reference_box = pn.Column(sizing_mode="stretch_width")
         self.duration = NumberField("Duration [s]", 60, 1, 400, "s", self._changed, True,
@@ -174,6 +192,7 @@ class Controls:
         self._quiet = True
         self._rebuild_gains()
         self._rebuild_reference()
+        self._apply(initial)
         self._quiet = False
 
     def _changed(self) -> None:
@@ -184,6 +203,7 @@ class Controls:
     def _rebuild_gains(self) -> None:
         self.gains_kind = self.kind.value  # the controller the gain widgets belong to
         self.gain_fields = {}
+        self._flag_defaults: dict[str, list[bool]] = {}  # a check box has no default of its own
         rows: list = []
         groups: dict[str, list] = {}
         for f in controller_fields(self.kind.value):
@@ -209,6 +229,7 @@ class Controls:
                 for box in boxes:
                     box.param.watch(lambda _: self._changed(), "value")
                 self.gain_fields[f.name] = boxes
+                self._flag_defaults[f.name] = values
                 widgets = boxes
             if f.group:
                 groups.setdefault(f.group, []).extend(widgets)
@@ -287,6 +308,50 @@ class Controls:
                 "phi_sines": [[v["phi_amp"], v["phi_freq"]]] if v["phi_amp"] else [],
             }  # fmt: skip
         return v
+
+    # -- the page's address -------------------------------------------------------------
+    def _named(self) -> dict[str, list]:
+        """Every number and check box by its query name: a gain's config key, ``ref.`` and
+        ``err.`` before a reference's key and a plant error's parameter."""
+        named: dict[str, list] = {
+            "duration": [self.duration], "spread": [self.spread], "seed": [self.seed],
+            "noise_psi": [self.noise_psi], "noise_phi": [self.noise_phi],
+        }  # fmt: skip
+        named |= {f"err.{n}": [f] for n, f in self.errors.items()}
+        named |= {f"ref.{k}": [f] for k, f in self.reference_fields.items()}
+        return named | self.gain_fields
+
+    def url_state(self) -> dict[str, str]:
+        """The controls as a page address's query: the controller, and every setting that
+        differs from its default (a pair as ``pitch,yaw``, a check box as 1 or 0)."""
+        state = {"controller": self.gains_kind}
+        if self.reference_kind != "paper":
+            state["reference"] = self.reference_kind
+        if self.dt.value != 1.0:
+            state["dt"] = _fmt(self.dt.value)
+        if self.encoder.value:
+            state["encoder"] = str(self.encoder.value)
+        for key, widgets in self._named().items():
+            now = [_text(w.value) for w in widgets]
+            defaults = self._flag_defaults.get(key) or [w.default for w in widgets]
+            if now != [_text(v) for v in defaults]:
+                state[key] = ",".join(now)
+        return state
+
+    def _apply(self, query: Mapping[str, str]) -> None:
+        """Set the controls from a query (:meth:`url_state`); a number goes through its
+        box, so a value out of range is refused there with its message."""
+        self.dt.value = float(_choice(query.get("dt"), [_fmt(v) for v in self.dt.options], "1"))
+        self.encoder.value = _choice(query.get("encoder"), self.encoder.options.values(), 0)
+        for key, widgets in self._named().items():
+            parts = query.get(key, "").split(",")
+            if key not in query or len(parts) != len(widgets):
+                continue
+            for w, part in zip(widgets, parts, strict=True):
+                if isinstance(w, NumberField):
+                    w.text.value = part
+                else:
+                    w.value = part == "1"
 
     # -- all ----------------------------------------------------------------------------
     def settings(self) -> Settings:

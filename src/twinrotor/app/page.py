@@ -16,6 +16,7 @@ run also clears the message of a value refused before it.
 from __future__ import annotations
 
 import time
+import urllib.parse
 from collections.abc import Callable
 
 import panel as pn
@@ -80,10 +81,28 @@ class TuningApp:
         self._pending: set[str] = set()
         self.plots = TimePlots(self.nominal.u_max)
         self.rig = RigAnimation(self.nominal, self._frame, self._soon)
+        self._location = pn.state.location if self._in_server() else None
         self.controls = Controls(self.request_run,
-                                 lambda fn: self._busy_then(fn, REBUILD_AFTER_MS))
+                                 lambda fn: self._busy_then(fn, REBUILD_AFTER_MS),
+                                 initial=self._query())  # fmt: skip
         self._last_pole_point: tuple[float, float] | None = None
         self._do_run()
+
+    def _in_server(self) -> bool:
+        return self._doc is not None and self._doc.session_context is not None
+
+    def _query(self) -> dict[str, str]:
+        """The query of the address the page was opened at (empty outside a server)."""
+        if not self._in_server():
+            return {}
+        args = pn.state.session_args or {}
+        return {k: v[-1].decode(errors="replace") for k, v in args.items() if v}
+
+    def _write_url(self) -> None:
+        """Put the controls of the run shown into the address bar (a new history entry)."""
+        if self._location is not None:
+            query = urllib.parse.urlencode(self.controls.url_state(), safe=",")
+            self._location.search = "?" + query
 
     def _soon(self, fn: Callable[[], None], after_ms: int = 0) -> None:
         """Run ``fn`` with the document's lock: on the next tick (or ``after_ms`` later) in a
@@ -149,6 +168,7 @@ class TuningApp:
         self.current = run
         self.status.visible = False
         self.controls.clear_messages()
+        self._write_url()
         self.shown.object = (f"<span>plots and metrics: <b data-controller="
                              f"'{settings.controller}'>{settings.controller}</b></span>")
         self.plots.show(run)
