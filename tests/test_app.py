@@ -722,3 +722,31 @@ def test_the_address_holds_the_state_and_opening_it_reproduces_the_page(browser,
         assert pg.url == url
     finally:
         ctx.close()
+
+
+@pytest.mark.slow
+def test_estimator_delay_disturbance_and_initial_state_reach_the_exported_config(page, tmp_path):
+    """The rate estimator, the input delay, a disturbance torque and an initial angle set
+    in their cards are in the config the page exports (read back by the loader)."""
+    page.get_by_text("Sensors and rate estimator").click()
+    before, rms = _sum(page), _rms(page)
+    page.locator(".select-estimator select").select_option(label="kalman (steady-state, per axis)")
+    _wait_for_new_run(page, before, rms)
+    page.get_by_text("Delay and disturbance").click()
+    page.get_by_text("Initial state").click()
+    for css, value in ((".text-est-accel_std input", "2.5"), (".text-delay input", "5"),
+                       (".text-dist-torque_psi input", "0.01"), (".text-init-psi input", "0.2")):
+        before, rms = _sum(page), _rms(page)
+        page.locator(css).fill(value)
+        page.locator(css).press("Enter")
+        _wait_for_new_run(page, before, rms)
+    with page.expect_download(timeout=60_000) as info:
+        page.locator(".download-config").get_by_role("button").click()
+    config = tmp_path / "page.toml"
+    info.value.save_as(config)
+    cfg = load_config(config)
+    o = cfg.options
+    assert (o.estimator, o.estimator_accel_std, o.delay_steps) == ("kalman", 2.5, 5)
+    assert (o.torque_psi, o.torque_phi, o.torque_std) == (0.01, 0.0, 0.0)
+    assert cfg.initial_state == (0.2, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert page.get_by_text("no estimator yet").count() == 0

@@ -31,6 +31,24 @@ STAGE_TITLES = {
     "predictive": "Predictive stage (advanced)",
 }
 
+#: the rate estimators of ``[estimator] kind`` (label -> kind)
+ESTIMATORS = {"exact rates (simulation only)": "exact",
+              "derivative (filtered difference of the angles)": "derivative",
+              "kalman (steady-state, per axis)": "kalman"}  # fmt: skip
+#: (``[disturbance]`` key, label, lo, hi), N m
+DISTURBANCE_FIELDS = (
+    ("torque_psi", "constant torque on pitch [N m]", -0.05, 0.05),
+    ("torque_phi", "constant torque on yaw [N m]", -0.05, 0.05),
+    ("torque_std", "random torque std, each period [N m]", 0.0, 0.02),
+)
+#: (``[initial]`` key, label, lo, hi, unit)
+INITIAL_FIELDS = (
+    ("psi", "ψ(0) [rad]", -1.0, 1.2, "rad"), ("phi", "φ(0) [rad]", -2.8, 2.8, "rad"),
+    ("dpsi", "ψ̇(0) [rad/s]", -3.0, 3.0, "rad/s"), ("dphi", "φ̇(0) [rad/s]", -3.0, 3.0, "rad/s"),
+    ("omega_m", "ω_m(0) [rad/s]", -500.0, 500.0, "rad/s"),
+    ("omega_t", "ω_t(0) [rad/s]", -500.0, 500.0, "rad/s"),
+)  # fmt: skip
+
 ERROR_STYLE = {"color": "#b00020", "font-size": "12px", "margin-top": "-6px"}
 
 
@@ -180,12 +198,25 @@ class Controls:
                      "256": 256, "128": 128},
         )  # fmt: skip
         self.encoder.param.watch(lambda _: self._changed(), "value")
-        # RATE ESTIMATOR: twinrotor has none yet, so the controller reads the exact rates.
-        # When an estimator exists, its selector goes here (and into Settings).
         self.estimator = pn.widgets.Select(
-            label="Rate estimator", options=["exact (simulator only; no estimator yet)"],
-            disabled=True,
+            label="Rate estimator", options=ESTIMATORS, css_classes=["select-estimator"],
+            value=_choice(initial.get("estimator"), ESTIMATORS.values(), "exact"),
         )  # fmt: skip
+        self.estimator.param.watch(lambda _: self._estimator_changed(), "value")
+        self.cutoff = NumberField("Derivative cutoff [Hz]", 7, 0.1, 100, "Hz", self._changed,
+                                  name="est-cutoff")  # fmt: skip
+        self.accel_std = NumberField("Kalman acceleration std [rad/s²]", 1, 0.01, 100,
+                                     "rad/s²", self._changed, name="est-accel_std")
+        self.delay = NumberField("Input delay [controller periods]", 0, 0, 200, "periods",
+                                 self._changed, True, name="delay")  # fmt: skip
+        self.disturbance = {
+            key: NumberField(label, 0, lo, hi, "N m", self._changed, name=f"dist-{key}")
+            for key, label, lo, hi in DISTURBANCE_FIELDS
+        }  # fmt: skip
+        self.initial_state = {
+            key: NumberField(label, 0, lo, hi, unit, self._changed, name=f"init-{key}")
+            for key, label, lo, hi, unit in INITIAL_FIELDS
+        }  # fmt: skip
         self.gains_kind = self.kind.value
         self.gain_fields: dict[str, list[NumberField] | list[pn.widgets.Checkbox]] = {}
         self.reference_fields: dict[str, NumberField] = {}
@@ -193,6 +224,7 @@ class Controls:
         self._rebuild_gains()
         self._rebuild_reference()
         self._apply(initial)
+        self._show_estimator_fields()
         self._quiet = False
 
     def _changed(self) -> None:
@@ -249,7 +281,9 @@ class Controls:
 
     def number_fields(self) -> list[NumberField]:
         fields = [self.duration, self.spread, self.seed, *self.errors.values(),
-                  self.noise_psi, self.noise_phi, *self.reference_fields.values()]
+                  self.noise_psi, self.noise_phi, *self.reference_fields.values(),
+                  self.cutoff, self.accel_std, self.delay, *self.disturbance.values(),
+                  *self.initial_state.values()]
         for widgets in self.gain_fields.values():
             fields += [w for w in widgets if isinstance(w, NumberField)]
         return fields
@@ -319,6 +353,10 @@ class Controls:
         }  # fmt: skip
         named |= {f"err.{n}": [f] for n, f in self.errors.items()}
         named |= {f"ref.{k}": [f] for k, f in self.reference_fields.items()}
+        named |= {"est.cutoff": [self.cutoff], "est.accel_std": [self.accel_std],
+                  "delay": [self.delay]}  # fmt: skip
+        named |= {f"dist.{k}": [f] for k, f in self.disturbance.items()}
+        named |= {f"init.{k}": [f] for k, f in self.initial_state.items()}
         return named | self.gain_fields
 
     def url_state(self) -> dict[str, str]:
@@ -331,6 +369,8 @@ class Controls:
             state["dt"] = _fmt(self.dt.value)
         if self.encoder.value:
             state["encoder"] = str(self.encoder.value)
+        if self.estimator.value != "exact":
+            state["estimator"] = self.estimator.value
         for key, widgets in self._named().items():
             now = [_text(w.value) for w in widgets]
             defaults = self._flag_defaults.get(key) or [w.default for w in widgets]
@@ -353,6 +393,23 @@ class Controls:
                 else:
                     w.value = part == "1"
 
+    # -- rate estimator -----------------------------------------------------------------
+    def _estimator_changed(self) -> None:
+        self._show_estimator_fields()
+        self._changed()
+
+    def _show_estimator_fields(self) -> None:
+        self.cutoff.panel.visible = self.estimator.value == "derivative"
+        self.accel_std.panel.visible = self.estimator.value == "kalman"
+
+    def estimator_args(self) -> dict[str, float]:
+        """The ``[estimator]`` settings of the kind chosen (none for the exact rates)."""
+        if self.estimator.value == "derivative":
+            return {"cutoff": self.cutoff.value}
+        if self.estimator.value == "kalman":
+            return {"accel_std": self.accel_std.value}
+        return {}
+
     # -- all ----------------------------------------------------------------------------
     def settings(self) -> Settings:
         errors = {n: f.value / 100.0 for n, f in self.errors.items() if f.value}
@@ -362,7 +419,10 @@ class Controls:
             duration=float(self.duration.value), dt=self.dt.value / 1000.0,
             spread=self.spread.value / 100.0, seed=int(self.seed.value), errors=errors,
             noise_psi=self.noise_psi.value / 1000.0, noise_phi=self.noise_phi.value / 1000.0,
-            encoder_counts=int(self.encoder.value),
+            encoder_counts=int(self.encoder.value), estimator=self.estimator.value,
+            estimator_args=self.estimator_args(), delay_periods=int(self.delay.value),
+            disturbance={k: f.value for k, f in self.disturbance.items() if f.value},
+            initial={k: f.value for k, f in self.initial_state.items() if f.value},
         )  # fmt: skip
 
     def panel(self) -> pn.Column:
@@ -375,6 +435,11 @@ class Controls:
                     *[f.panel for f in self.errors.values()],
                     title="Plant vs the controller's model", collapsed=True, **card),
             pn.Card(self.noise_psi.panel, self.noise_phi.panel, self.encoder, self.estimator,
-                    title="Sensors", collapsed=True, **card),
+                    self.cutoff.panel, self.accel_std.panel,
+                    title="Sensors and rate estimator", collapsed=True, **card),
+            pn.Card(self.delay.panel, *[f.panel for f in self.disturbance.values()],
+                    title="Delay and disturbance", collapsed=True, **card),
+            pn.Card(*[f.panel for f in self.initial_state.values()],
+                    title="Initial state", collapsed=True, **card),
             sizing_mode="stretch_width",
         )  # fmt: skip

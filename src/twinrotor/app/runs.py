@@ -71,8 +71,11 @@ class Settings:
     noise_psi: float = 0.0  # rad, std
     noise_phi: float = 0.0  # rad, std
     encoder_counts: int = 0  # counts per revolution on both axes (0: ideal)
-    # RATE ESTIMATOR: twinrotor has no rate estimator yet (the controller gets the exact
-    # rates). When one exists, its kind and settings go here and into config_tables().
+    estimator: str = "exact"  # [estimator] kind: exact, derivative, kalman
+    estimator_args: dict[str, float] = field(default_factory=dict)  # cutoff, accel_std
+    delay_periods: int = 0  # input delay, whole controller periods ([actuators] delay)
+    disturbance: dict[str, float] = field(default_factory=dict)  # [disturbance] keys
+    initial: dict[str, float] = field(default_factory=dict)  # [initial] keys
 
 
 def plant_parameters(s: Settings, nominal: Parameters | None = None) -> Parameters:
@@ -110,6 +113,10 @@ def config_tables(s: Settings) -> dict[str, Any]:
         "controller": controller,
         "reference": {"kind": s.reference, **s.reference_args},
         "sensors": sensors,
+        "estimator": {"kind": s.estimator, **s.estimator_args},
+        "actuators": {"delay": s.delay_periods * float(s.dt)},
+        "disturbance": dict(s.disturbance),
+        "initial": dict(s.initial),
     }
 
 
