@@ -750,3 +750,26 @@ def test_estimator_delay_disturbance_and_initial_state_reach_the_exported_config
     assert (o.torque_psi, o.torque_phi, o.torque_std) == (0.01, 0.0, 0.0)
     assert cfg.initial_state == (0.2, 0.0, 0.0, 0.0, 0.0, 0.0)
     assert page.get_by_text("no estimator yet").count() == 0
+
+
+@pytest.mark.slow
+def test_a_gain_spanning_decades_has_a_log_scaled_slider(page):
+    """K_P^m yaw (paper 2.205 in [0.05, 60]) sits where a log scale puts it, near the
+    middle, not at the far left; after a drag the handle and the box still agree."""
+    spec = GAIN_TABLE["kp_m"]
+
+    def handle_at() -> float:  # the handle's centre, as a fraction of the track
+        base = page.locator(".slider-kp_m-1 .noUi-base").bounding_box()
+        handle = page.locator(".slider-kp_m-1 .noUi-handle").bounding_box()
+        return (handle["x"] + handle["width"] / 2 - base["x"]) / base["width"]
+
+    def on_log_scale(value: float) -> float:
+        return math.log(value / spec.lo) / math.log(spec.hi / spec.lo)
+
+    box = page.locator(".text-kp_m-1 input")
+    assert float(box.input_value()) == 2.205
+    assert handle_at() == pytest.approx(on_log_scale(2.205), abs=0.02)
+    assert 0.4 < handle_at() < 0.65
+    _drag(page, ".slider-kp_m-1", 40)
+    value = float(box.input_value())
+    assert value > 2.205 and handle_at() == pytest.approx(on_log_scale(value), abs=0.02)

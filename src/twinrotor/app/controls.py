@@ -21,7 +21,7 @@ import panel as pn
 from twinrotor.app.gains import FLAG_LABELS, controller_fields, feedback_controllers
 from twinrotor.app.runs import INDIVIDUAL_PARAMETERS, Settings
 
-__all__ = ["Controls", "NumberField"]
+__all__ = ["Controls", "NumberField", "is_log_scaled"]
 
 #: titles of the folded cards of a staged design's settings (cascade-robust's sub-tables)
 STAGE_TITLES = {
@@ -49,6 +49,9 @@ INITIAL_FIELDS = (
     ("omega_t", "ω_t(0) [rad/s]", -500.0, 500.0, "rad/s"),
 )  # fmt: skip
 
+LOG_SPAN = 100.0  # hi / lo from which a slider is log-scaled
+LOG_STEPS = 1000  # positions of a log-scaled slider
+
 ERROR_STYLE = {"color": "#b00020", "font-size": "12px", "margin-top": "-6px"}
 
 
@@ -60,6 +63,11 @@ def _step(lo: float, hi: float, integer: bool) -> float:
 
 def _fmt(value: float) -> str:
     return f"{value:.6g}"
+
+
+def is_log_scaled(lo: float, hi: float, integer: bool = False) -> bool:
+    """A range of positive values spanning two decades or more gets a log-scaled slider."""
+    return not integer and lo > 0 and hi / lo >= LOG_SPAN
 
 
 def _choice(value: str | None, options, default):
@@ -84,10 +92,15 @@ class NumberField:
         self.default = self.value
         self._on_change = on_change
         self._reverting = False
-        step = _step(lo, hi, integer)
-        start = math.floor(lo / step) * step
+        self.log = is_log_scaled(lo, hi, integer)
+        if self.log:  # the slider moves log10 of the value
+            start, end = math.log10(lo), math.log10(hi)
+            step = (end - start) / LOG_STEPS
+        else:
+            step = _step(lo, hi, integer)
+            start, end = math.floor(lo / step) * step, hi
         self.slider = pn.widgets.FloatSlider(
-            label=label, start=start, end=hi, step=step, value=float(value),
+            label=label, start=start, end=end, step=step, value=self._position(self.value),
             show_value=False, sizing_mode="stretch_width", css_classes=[f"slider-{name}"],
         )  # fmt: skip
         self.text = pn.widgets.TextInput(value=_fmt(value), width=90, css_classes=[f"text-{name}"])
@@ -109,9 +122,16 @@ class NumberField:
         if self._on_change is not None:
             self._on_change()
 
+    def _position(self, value: float) -> float:
+        """The slider's position for ``value``."""
+        return math.log10(value) if self.log else float(value)
+
     def _slid(self, event) -> None:
-        self.text.value = _fmt(event.new)
-        self._set(event.new)
+        value = event.new
+        if self.log:  # three significant digits, inside the range
+            value = min(max(float(f"{10.0**value:.3g}"), self.lo), self.hi)
+        self.text.value = _fmt(value)
+        self._set(value)
 
     def _typed(self, event) -> None:
         if self._reverting:
@@ -127,7 +147,7 @@ class NumberField:
                          f"{_fmt(self.hi)}] {self.unit}".rstrip()
                          + f"; kept {_fmt(self.value)}")  # fmt: skip
             return
-        self.slider.value = value
+        self.slider.value = self._position(value)
         self._set(value)
 
     def _refuse(self, text: str) -> None:
