@@ -33,6 +33,7 @@ __all__ = ["TuningApp"]
 PROGRESS_AFTER = 0.3  # s of expected wall time
 CONTROLS_WIDTH = 330  # px of the controls column
 REBUILD_AFTER_MS = 100  # between the busy sign and a rebuild of the controls
+RUN_AFTER_MS = 20  # between the busy sign and a run
 #: the busy sign stays in the window's top right corner, wherever the page is scrolled
 BUSY_STYLE = {"position": "fixed", "top": "8px", "right": "16px", "z-index": "1000",
               "background": "#fff8e1", "border": "1px solid #f0c36d", "border-radius": "4px",
@@ -131,9 +132,9 @@ class TuningApp:
         self._soon(self._start_run)
 
     def _start_run(self) -> None:
-        """Show the busy sign, then run on the next tick (so the sign reaches the browser
+        """Show the busy sign, then run a moment later (so the sign reaches the browser
         before the run blocks the server)."""
-        self._busy_then(self._do_run)
+        self._busy_then(self._do_run, RUN_AFTER_MS)
 
     def _busy_then(self, fn: Callable[[], None], after_ms: int = 0) -> None:
         """Show the busy sign, then run ``fn`` on the next tick (or ``after_ms`` later): a run,
