@@ -575,3 +575,201 @@ def test_cascade_robust_runs_in_the_browser_and_the_label_follows(page):
     page.locator(".text-error_every-0 input").wait_for(state="visible")
     assert page.locator(".text-error_every-0 input").input_value() == "4"
     page.screenshot(path=IMAGES / "app-cascade-robust.png", full_page=True)
+
+
+def _open(browser, server, width: int, height: int):
+    """A fresh session in a window of width × height px, once its first run is drawn."""
+    ctx = browser.new_context(viewport={"width": width, "height": height})
+    pg = ctx.new_page()
+    pg.set_default_timeout(60_000)
+    pg.goto(server, timeout=120_000)
+    pg.wait_for_function(f"() => {_CURVES} && {_CURVES}.data.psi.length > 0")
+    pg.locator("tr[data-metric] td[data-value]").first.wait_for()
+    return ctx, pg
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("width", "height"), [(1280, 720), (1920, 1080)])
+def test_the_page_fits_the_window_without_horizontal_scrolling(browser, server, width, height):
+    """The document is no wider than the window, and the poles, the metrics and every
+    plot lie inside it."""
+    ctx, pg = _open(browser, server, width, height)
+    try:
+        pg.locator(".poles-pane table").first.wait_for()
+        assert pg.evaluate("() => document.documentElement.scrollWidth") <= width
+        boxes = [pg.locator(".poles-pane").bounding_box(),
+                 pg.locator(".metrics-pane").bounding_box(),
+                 *[pg.locator(".bk-Figure, .bk-figure").nth(i).bounding_box()
+                   for i in range(pg.locator(".bk-Figure, .bk-figure").count())]]
+        assert len(boxes) >= 2 + 5
+        for box in boxes:
+            assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width, box
+    finally:
+        ctx.close()
+
+
+_WATCH_BUSY = """() => {
+  const doc = Bokeh.documents[0];
+  const busy = [...doc._all_models.values()]
+    .find(m => m.css_classes && m.css_classes.includes('run-busy'));
+  const gains = [...doc._all_models.values()]
+    .find(m => m.css_classes && m.css_classes.includes('gains-box'));
+  const curves = doc.get_model_by_name('curves');
+  const seen = window._busy = {t0: performance.now(), shown: null, hidden: null, data: null,
+                               widgets: null, box: null};
+  const now = () => performance.now() - seen.t0;
+  busy.property('visible').change.connect(() => {
+    if (busy.visible && seen.shown === null) {
+      seen.shown = now();
+      const r = Bokeh.index.find_one(busy).el.getBoundingClientRect();
+      seen.box = {x: r.x, y: r.y, width: r.width, height: r.height};
+    }
+    if (!busy.visible && seen.shown !== null && seen.hidden === null) seen.hidden = now();
+  });
+  curves.properties.data.change.connect(() => { if (seen.data === null) seen.data = now(); });
+  gains.property('children').change.connect(() => {
+    if (seen.widgets === null) seen.widgets = now();
+  });
+}"""
+
+
+@pytest.mark.slow
+def test_a_controller_switch_shows_the_busy_sign_until_its_run_is_drawn(browser, server):
+    """Switching the controller (widgets rebuilt, then a run) shows the busy sign in the
+    window's corner, scrolled to the plots or not, from before the new widgets arrive until
+    the run has ended; ms from the switch are printed (``-s``)."""
+    ctx, pg = _open(browser, server, 1280, 720)
+    try:
+        pg.mouse.wheel(0, 3000)  # down at the plots
+        pg.evaluate(_WATCH_BUSY)
+        pg.locator(".select-controller select").select_option("cascade-robust")
+        pg.locator(".plots-controller [data-controller='cascade-robust']").wait_for(
+            state="attached", timeout=120_000)
+        pg.locator(".run-busy").first.wait_for(state="hidden", timeout=120_000)
+        pg.wait_for_function("() => window._busy.data !== null")
+        seen = pg.evaluate("() => window._busy")
+        assert seen["shown"] is not None, "the busy sign never appeared"
+        box = seen["box"]  # where the sign was drawn when it appeared: in the window
+        assert box["width"] > 100 and box["height"] > 10, box
+        assert box["y"] >= 0 and box["y"] + box["height"] <= 720, box
+        assert box["x"] >= 0 and box["x"] + box["width"] <= 1280, box
+        print(f"busy sign: shown {seen['shown']:.0f} ms, new widgets {seen['widgets']:.0f} ms, "
+              f"hidden {seen['hidden']:.0f} ms, new curves {seen['data']:.0f} ms after the switch")
+        # up before the new controller's widgets are built, the slow part of a switch
+        assert seen["shown"] is not None and seen["shown"] < seen["widgets"] < seen["data"]
+        assert seen["hidden"] is not None and seen["hidden"] > seen["shown"]
+    finally:
+        ctx.close()
+
+
+def test_the_controls_come_back_from_their_query():
+    """url_state() read back by a new set of controls gives the same settings, for a
+    staged design with a flag, a reference kind and the selects; a bad value is refused."""
+    pytest.importorskip("panel")
+    from twinrotor.app.controls import Controls
+
+    c = Controls(lambda: None)
+    assert c.url_state() == {"controller": "cascade"}
+    c.kind.value = "cascade-robust"
+    c.gain_fields["kp_e"][1].text.value = "7.5"
+    c.gain_fields["feedforward"][0].value = not c.gain_fields["feedforward"][0].value
+    c.reference.value = "step"
+    c.reference_fields["psi_end"].text.value = "0.3"
+    c.spread.text.value, c.dt.value, c.encoder.value = "10", 2.0, 1024
+    state = c.url_state()
+    assert state["kp_e"] == "10.5,7.5" and state["ref.psi_end"] == "0.3"
+    again = Controls(lambda: None, initial=state)
+    assert again.settings() == c.settings() and again.url_state() == state
+    assert again.settings() != Controls(lambda: None).settings()
+    bad = Controls(lambda: None, initial={"controller": "nope", "kp_e": "99,1"})
+    assert bad.settings().controller == "cascade" and bad.settings().gains["kp_e"] == [10.5, 1.0]
+    assert "refused: 99" in bad.gain_fields["kp_e"][0].message.object
+
+
+@pytest.mark.slow
+def test_the_address_holds_the_state_and_opening_it_reproduces_the_page(browser, server):
+    """After a few changes the address bar holds them; the same address in a new tab shows
+    the same controls, the same plotted ψ and the same metrics."""
+    ctx, pg = _open(browser, server, 1500, 1250)
+    try:
+        before, rms = _sum(pg), _rms(pg)
+        pg.locator(".select-reference select").select_option("constant")
+        _wait_for_new_run(pg, before, rms)
+        pg.get_by_text("Plant vs the controller's model").click()
+        for css, value in ((".text-ref-psi input", "0.3"), (".text-kp_e-1 input", "7.5"),
+                           (".text-spread input", "10"), (".text-seed input", "3")):
+            before, rms = _sum(pg), _rms(pg)
+            pg.locator(css).fill(value)
+            pg.locator(css).press("Enter")
+            _wait_for_new_run(pg, before, rms)
+        pg.wait_for_function("() => location.search.includes('seed=3')")
+        url, shown, psi = pg.url, _metrics(pg), _sum(pg)
+        for part in ("controller=cascade", "reference=constant", "ref.psi=0.3",
+                     "kp_e=10.5,7.5", "spread=10", "seed=3"):
+            assert part in url, (part, url)
+    finally:
+        ctx.close()
+    ctx, pg = _open(browser, server, 1500, 1250)
+    try:
+        pg.goto(url, timeout=120_000)
+        pg.wait_for_function(f"() => {_CURVES} && {_CURVES}.data.psi.length > 0")
+        pg.locator("tr[data-metric] td[data-value]").first.wait_for()
+        assert pg.locator(".select-reference select").input_value() == "constant"
+        assert pg.locator(".text-kp_e-1 input").input_value() == "7.5"
+        assert pg.locator(".text-ref-psi input").input_value() == "0.3"
+        np.testing.assert_equal(_metrics(pg), shown)  # NaN (never settled) equals NaN
+        assert _sum(pg) == psi
+        assert pg.url == url
+    finally:
+        ctx.close()
+
+
+@pytest.mark.slow
+def test_estimator_delay_disturbance_and_initial_state_reach_the_exported_config(page, tmp_path):
+    """The rate estimator, the input delay, a disturbance torque and an initial angle set
+    in their cards are in the config the page exports (read back by the loader)."""
+    page.get_by_text("Sensors and rate estimator").click()
+    before, rms = _sum(page), _rms(page)
+    page.locator(".select-estimator select").select_option(label="kalman (steady-state, per axis)")
+    _wait_for_new_run(page, before, rms)
+    page.get_by_text("Delay and disturbance").click()
+    page.get_by_text("Initial state").click()
+    for css, value in ((".text-est-accel_std input", "2.5"), (".text-delay input", "5"),
+                       (".text-dist-torque_psi input", "0.01"), (".text-init-psi input", "0.2")):
+        before, rms = _sum(page), _rms(page)
+        page.locator(css).fill(value)
+        page.locator(css).press("Enter")
+        _wait_for_new_run(page, before, rms)
+    with page.expect_download(timeout=60_000) as info:
+        page.locator(".download-config").get_by_role("button").click()
+    config = tmp_path / "page.toml"
+    info.value.save_as(config)
+    cfg = load_config(config)
+    o = cfg.options
+    assert (o.estimator, o.estimator_accel_std, o.delay_steps) == ("kalman", 2.5, 5)
+    assert (o.torque_psi, o.torque_phi, o.torque_std) == (0.01, 0.0, 0.0)
+    assert cfg.initial_state == (0.2, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert page.get_by_text("no estimator yet").count() == 0
+
+
+@pytest.mark.slow
+def test_a_gain_spanning_decades_has_a_log_scaled_slider(page):
+    """K_P^m yaw (paper 2.205 in [0.05, 60]) sits where a log scale puts it, near the
+    middle, not at the far left; after a drag the handle and the box still agree."""
+    spec = GAIN_TABLE["kp_m"]
+
+    def handle_at() -> float:  # the handle's centre, as a fraction of the track
+        base = page.locator(".slider-kp_m-1 .noUi-base").bounding_box()
+        handle = page.locator(".slider-kp_m-1 .noUi-handle").bounding_box()
+        return (handle["x"] + handle["width"] / 2 - base["x"]) / base["width"]
+
+    def on_log_scale(value: float) -> float:
+        return math.log(value / spec.lo) / math.log(spec.hi / spec.lo)
+
+    box = page.locator(".text-kp_m-1 input")
+    assert float(box.input_value()) == 2.205
+    assert handle_at() == pytest.approx(on_log_scale(2.205), abs=0.02)
+    assert 0.4 < handle_at() < 0.65
+    _drag(page, ".slider-kp_m-1", 40)
+    value = float(box.input_value())
+    assert value > 2.205 and handle_at() == pytest.approx(on_log_scale(value), abs=0.02)

@@ -13,7 +13,7 @@ sensors, and turns them into :class:`~twinrotor.app.runs.Settings`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import ClassVar
 
 import panel as pn
@@ -21,7 +21,7 @@ import panel as pn
 from twinrotor.app.gains import FLAG_LABELS, controller_fields, feedback_controllers
 from twinrotor.app.runs import INDIVIDUAL_PARAMETERS, Settings
 
-__all__ = ["Controls", "NumberField"]
+__all__ = ["Controls", "NumberField", "is_log_scaled"]
 
 #: titles of the folded cards of a staged design's settings (cascade-robust's sub-tables)
 STAGE_TITLES = {
@@ -30,6 +30,27 @@ STAGE_TITLES = {
     "reaction": "Reaction torques (advanced)",
     "predictive": "Predictive stage (advanced)",
 }
+
+#: the rate estimators of ``[estimator] kind`` (label -> kind)
+ESTIMATORS = {"exact rates (simulation only)": "exact",
+              "derivative (filtered difference of the angles)": "derivative",
+              "kalman (steady-state, per axis)": "kalman"}  # fmt: skip
+#: (``[disturbance]`` key, label, lo, hi), N m
+DISTURBANCE_FIELDS = (
+    ("torque_psi", "constant torque on pitch [N m]", -0.05, 0.05),
+    ("torque_phi", "constant torque on yaw [N m]", -0.05, 0.05),
+    ("torque_std", "random torque std, each period [N m]", 0.0, 0.02),
+)
+#: (``[initial]`` key, label, lo, hi, unit)
+INITIAL_FIELDS = (
+    ("psi", "ψ(0) [rad]", -1.0, 1.2, "rad"), ("phi", "φ(0) [rad]", -2.8, 2.8, "rad"),
+    ("dpsi", "ψ̇(0) [rad/s]", -3.0, 3.0, "rad/s"), ("dphi", "φ̇(0) [rad/s]", -3.0, 3.0, "rad/s"),
+    ("omega_m", "ω_m(0) [rad/s]", -500.0, 500.0, "rad/s"),
+    ("omega_t", "ω_t(0) [rad/s]", -500.0, 500.0, "rad/s"),
+)  # fmt: skip
+
+LOG_SPAN = 100.0  # hi / lo from which a slider is log-scaled
+LOG_STEPS = 1000  # positions of a log-scaled slider
 
 ERROR_STYLE = {"color": "#b00020", "font-size": "12px", "margin-top": "-6px"}
 
@@ -44,6 +65,22 @@ def _fmt(value: float) -> str:
     return f"{value:.6g}"
 
 
+def is_log_scaled(lo: float, hi: float, integer: bool = False) -> bool:
+    """A range of positive values spanning two decades or more gets a log-scaled slider."""
+    return not integer and lo > 0 and hi / lo >= LOG_SPAN
+
+
+def _choice(value: str | None, options, default):
+    """``value`` if it names one of ``options`` (as its text), else ``default``."""
+    by_text = {str(o): o for o in options}
+    return by_text.get(value, default) if value is not None else default
+
+
+def _text(value: float | bool) -> str:
+    """A number's or a check box's value as query text."""
+    return str(int(value)) if isinstance(value, bool) else _fmt(value)
+
+
 class NumberField:
     """A value in [lo, hi] set by a slider or typed; ``on_change()`` runs after a change."""
 
@@ -52,12 +89,18 @@ class NumberField:
                  name: str = "") -> None:  # fmt: skip
         self.lo, self.hi, self.unit, self.integer = lo, hi, unit, integer
         self.value = int(value) if integer else float(value)
+        self.default = self.value
         self._on_change = on_change
         self._reverting = False
-        step = _step(lo, hi, integer)
-        start = math.floor(lo / step) * step
+        self.log = is_log_scaled(lo, hi, integer)
+        if self.log:  # the slider moves log10 of the value
+            start, end = math.log10(lo), math.log10(hi)
+            step = (end - start) / LOG_STEPS
+        else:
+            step = _step(lo, hi, integer)
+            start, end = math.floor(lo / step) * step, hi
         self.slider = pn.widgets.FloatSlider(
-            label=label, start=start, end=hi, step=step, value=float(value),
+            label=label, start=start, end=end, step=step, value=self._position(self.value),
             show_value=False, sizing_mode="stretch_width", css_classes=[f"slider-{name}"],
         )  # fmt: skip
         self.text = pn.widgets.TextInput(value=_fmt(value), width=90, css_classes=[f"text-{name}"])
@@ -79,9 +122,16 @@ class NumberField:
         if self._on_change is not None:
             self._on_change()
 
+    def _position(self, value: float) -> float:
+        """The slider's position for ``value``."""
+        return math.log10(value) if self.log else float(value)
+
     def _slid(self, event) -> None:
-        self.text.value = _fmt(event.new)
-        self._set(event.new)
+        value = event.new
+        if self.log:  # three significant digits, inside the range
+            value = min(max(float(f"{10.0**value:.3g}"), self.lo), self.hi)
+        self.text.value = _fmt(value)
+        self._set(value)
 
     def _typed(self, event) -> None:
         if self._reverting:
@@ -97,7 +147,7 @@ class NumberField:
                          f"{_fmt(self.hi)}] {self.unit}".rstrip()
                          + f"; kept {_fmt(self.value)}")  # fmt: skip
             return
-        self.slider.value = value
+        self.slider.value = self._position(value)
         self._set(value)
 
     def _refuse(self, text: str) -> None:
@@ -118,20 +168,30 @@ class NumberField:
 class Controls:
     """Every input of the page; ``settings()`` reads them, ``on_change()`` fires on edits."""
 
-    def __init__(self, on_change: Callable[[], None]) -> None:
+    def __init__(self, on_change: Callable[[], None],
+                 defer: Callable[[Callable[[], None]], None] | None = None,
+                 initial: Mapping[str, str] | None = None) -> None:  # fmt: skip
+        """``defer(fn)`` runs a rebuild of widgets (``fn``) later, after the page has
+        shown that it is busy; by default at once. ``initial`` is a page address's query
+        (:meth:`url_state`): the controls start with its values."""
+        initial = dict(initial or {})
         self._on_change = on_change
+        self._defer = defer or (lambda fn: fn())
+        kinds = feedback_controllers()
         self.kind = pn.widgets.Select(
-            label="Controller", options=feedback_controllers(), value="cascade",
-            css_classes=["select-controller"],
+            label="Controller", options=kinds, css_classes=["select-controller"],
+            value=_choice(initial.get("controller"), kinds, "cascade"),
         )  # fmt: skip
-        self.kind.param.watch(lambda _: self._rebuild_gains(), "value")
-        self.gains_box = pn.Column(sizing_mode="stretch_width")
+        self.kind.param.watch(lambda _: self._defer(self._rebuild_gains), "value")
+        self.gains_box = pn.Column(sizing_mode="stretch_width", css_classes=["gains-box"])
         self.reset = pn.widgets.Button(label="Reset to the paper's gains", color="light")
-        self.reset.on_click(lambda _: self._rebuild_gains())
+        self.reset.on_click(lambda _: self._defer(self._rebuild_gains))
+        references = list(self._REFERENCE_FIELDS)
         self.reference = pn.widgets.Select(
-            label="Reference", options=["paper", "step", "multisine", "constant"], value="paper"
-        )
-        self.reference.param.watch(lambda _: self._rebuild_reference(), "value")
+            label="Reference", options=references, css_classes=["select-reference"],
+            value=_choice(initial.get("reference"), references, "paper"),
+        )  # fmt: skip
+        self.reference.param.watch(lambda _: self._defer(self._rebuild_reference), "value")
         self.reference_box = pn.Column(sizing_mode="stretch_width")
         self.duration = NumberField("Duration [s]", 60, 1, 400, "s", self._changed, True,
                                     name="duration")  # fmt: skip
@@ -158,17 +218,33 @@ class Controls:
                      "256": 256, "128": 128},
         )  # fmt: skip
         self.encoder.param.watch(lambda _: self._changed(), "value")
-        # RATE ESTIMATOR: twinrotor has none yet, so the controller reads the exact rates.
-        # When an estimator exists, its selector goes here (and into Settings).
         self.estimator = pn.widgets.Select(
-            label="Rate estimator", options=["exact (simulator only; no estimator yet)"],
-            disabled=True,
+            label="Rate estimator", options=ESTIMATORS, css_classes=["select-estimator"],
+            value=_choice(initial.get("estimator"), ESTIMATORS.values(), "exact"),
         )  # fmt: skip
+        self.estimator.param.watch(lambda _: self._estimator_changed(), "value")
+        self.cutoff = NumberField("Derivative cutoff [Hz]", 7, 0.1, 100, "Hz", self._changed,
+                                  name="est-cutoff")  # fmt: skip
+        self.accel_std = NumberField("Kalman acceleration std [rad/s²]", 1, 0.01, 100,
+                                     "rad/s²", self._changed, name="est-accel_std")
+        self.delay = NumberField("Input delay [controller periods]", 0, 0, 200, "periods",
+                                 self._changed, True, name="delay")  # fmt: skip
+        self.disturbance = {
+            key: NumberField(label, 0, lo, hi, "N m", self._changed, name=f"dist-{key}")
+            for key, label, lo, hi in DISTURBANCE_FIELDS
+        }  # fmt: skip
+        self.initial_state = {
+            key: NumberField(label, 0, lo, hi, unit, self._changed, name=f"init-{key}")
+            for key, label, lo, hi, unit in INITIAL_FIELDS
+        }  # fmt: skip
+        self.gains_kind = self.kind.value
         self.gain_fields: dict[str, list[NumberField] | list[pn.widgets.Checkbox]] = {}
         self.reference_fields: dict[str, NumberField] = {}
         self._quiet = True
         self._rebuild_gains()
         self._rebuild_reference()
+        self._apply(initial)
+        self._show_estimator_fields()
         self._quiet = False
 
     def _changed(self) -> None:
@@ -177,7 +253,9 @@ class Controls:
 
     # -- controller ---------------------------------------------------------------------
     def _rebuild_gains(self) -> None:
+        self.gains_kind = self.kind.value  # the controller the gain widgets belong to
         self.gain_fields = {}
+        self._flag_defaults: dict[str, list[bool]] = {}  # a check box has no default of its own
         rows: list = []
         groups: dict[str, list] = {}
         for f in controller_fields(self.kind.value):
@@ -203,6 +281,7 @@ class Controls:
                 for box in boxes:
                     box.param.watch(lambda _: self._changed(), "value")
                 self.gain_fields[f.name] = boxes
+                self._flag_defaults[f.name] = values
                 widgets = boxes
             if f.group:
                 groups.setdefault(f.group, []).extend(widgets)
@@ -222,14 +301,16 @@ class Controls:
 
     def number_fields(self) -> list[NumberField]:
         fields = [self.duration, self.spread, self.seed, *self.errors.values(),
-                  self.noise_psi, self.noise_phi, *self.reference_fields.values()]
+                  self.noise_psi, self.noise_phi, *self.reference_fields.values(),
+                  self.cutoff, self.accel_std, self.delay, *self.disturbance.values(),
+                  *self.initial_state.values()]
         for widgets in self.gain_fields.values():
             fields += [w for w in widgets if isinstance(w, NumberField)]
         return fields
 
     def gains(self) -> dict[str, object]:
         out: dict[str, object] = {}
-        for f in controller_fields(self.kind.value):
+        for f in controller_fields(self.gains_kind):
             widgets = self.gain_fields[f.name]
             values = [w.value for w in widgets]
             out[f.name] = values[0] if f.kind in ("flag", "scalar") else values
@@ -259,6 +340,7 @@ class Controls:
     }
 
     def _rebuild_reference(self) -> None:
+        self.reference_kind = self.reference.value  # the kind the fields belong to
         self.reference_fields = {
             key: NumberField(f"{label} [{unit}]", v, lo, hi, unit, self._changed,
                              name=f"ref-{key}")
@@ -269,7 +351,7 @@ class Controls:
 
     def reference_args(self) -> dict[str, object]:
         v = {k: f.value for k, f in self.reference_fields.items()}
-        kind = self.reference.value
+        kind = self.reference_kind
         if kind == "step":
             rise = v.pop("rise")
             return v | {"psi_rise": rise, "phi_rise": rise}
@@ -281,16 +363,86 @@ class Controls:
             }  # fmt: skip
         return v
 
+    # -- the page's address -------------------------------------------------------------
+    def _named(self) -> dict[str, list]:
+        """Every number and check box by its query name: a gain's config key, ``ref.`` and
+        ``err.`` before a reference's key and a plant error's parameter."""
+        named: dict[str, list] = {
+            "duration": [self.duration], "spread": [self.spread], "seed": [self.seed],
+            "noise_psi": [self.noise_psi], "noise_phi": [self.noise_phi],
+        }  # fmt: skip
+        named |= {f"err.{n}": [f] for n, f in self.errors.items()}
+        named |= {f"ref.{k}": [f] for k, f in self.reference_fields.items()}
+        named |= {"est.cutoff": [self.cutoff], "est.accel_std": [self.accel_std],
+                  "delay": [self.delay]}  # fmt: skip
+        named |= {f"dist.{k}": [f] for k, f in self.disturbance.items()}
+        named |= {f"init.{k}": [f] for k, f in self.initial_state.items()}
+        return named | self.gain_fields
+
+    def url_state(self) -> dict[str, str]:
+        """The controls as a page address's query: the controller, and every setting that
+        differs from its default (a pair as ``pitch,yaw``, a check box as 1 or 0)."""
+        state = {"controller": self.gains_kind}
+        if self.reference_kind != "paper":
+            state["reference"] = self.reference_kind
+        if self.dt.value != 1.0:
+            state["dt"] = _fmt(self.dt.value)
+        if self.encoder.value:
+            state["encoder"] = str(self.encoder.value)
+        if self.estimator.value != "exact":
+            state["estimator"] = self.estimator.value
+        for key, widgets in self._named().items():
+            now = [_text(w.value) for w in widgets]
+            defaults = self._flag_defaults.get(key) or [w.default for w in widgets]
+            if now != [_text(v) for v in defaults]:
+                state[key] = ",".join(now)
+        return state
+
+    def _apply(self, query: Mapping[str, str]) -> None:
+        """Set the controls from a query (:meth:`url_state`); a number goes through its
+        box, so a value out of range is refused there with its message."""
+        self.dt.value = float(_choice(query.get("dt"), [_fmt(v) for v in self.dt.options], "1"))
+        self.encoder.value = _choice(query.get("encoder"), self.encoder.options.values(), 0)
+        for key, widgets in self._named().items():
+            parts = query.get(key, "").split(",")
+            if key not in query or len(parts) != len(widgets):
+                continue
+            for w, part in zip(widgets, parts, strict=True):
+                if isinstance(w, NumberField):
+                    w.text.value = part
+                else:
+                    w.value = part == "1"
+
+    # -- rate estimator -----------------------------------------------------------------
+    def _estimator_changed(self) -> None:
+        self._show_estimator_fields()
+        self._changed()
+
+    def _show_estimator_fields(self) -> None:
+        self.cutoff.panel.visible = self.estimator.value == "derivative"
+        self.accel_std.panel.visible = self.estimator.value == "kalman"
+
+    def estimator_args(self) -> dict[str, float]:
+        """The ``[estimator]`` settings of the kind chosen (none for the exact rates)."""
+        if self.estimator.value == "derivative":
+            return {"cutoff": self.cutoff.value}
+        if self.estimator.value == "kalman":
+            return {"accel_std": self.accel_std.value}
+        return {}
+
     # -- all ----------------------------------------------------------------------------
     def settings(self) -> Settings:
         errors = {n: f.value / 100.0 for n, f in self.errors.items() if f.value}
         return Settings(
-            controller=self.kind.value, gains=self.gains(),
-            reference=self.reference.value, reference_args=self.reference_args(),
+            controller=self.gains_kind, gains=self.gains(),
+            reference=self.reference_kind, reference_args=self.reference_args(),
             duration=float(self.duration.value), dt=self.dt.value / 1000.0,
             spread=self.spread.value / 100.0, seed=int(self.seed.value), errors=errors,
             noise_psi=self.noise_psi.value / 1000.0, noise_phi=self.noise_phi.value / 1000.0,
-            encoder_counts=int(self.encoder.value),
+            encoder_counts=int(self.encoder.value), estimator=self.estimator.value,
+            estimator_args=self.estimator_args(), delay_periods=int(self.delay.value),
+            disturbance={k: f.value for k, f in self.disturbance.items() if f.value},
+            initial={k: f.value for k, f in self.initial_state.items() if f.value},
         )  # fmt: skip
 
     def panel(self) -> pn.Column:
@@ -303,6 +455,11 @@ class Controls:
                     *[f.panel for f in self.errors.values()],
                     title="Plant vs the controller's model", collapsed=True, **card),
             pn.Card(self.noise_psi.panel, self.noise_phi.panel, self.encoder, self.estimator,
-                    title="Sensors", collapsed=True, **card),
+                    self.cutoff.panel, self.accel_std.panel,
+                    title="Sensors and rate estimator", collapsed=True, **card),
+            pn.Card(self.delay.panel, *[f.panel for f in self.disturbance.values()],
+                    title="Delay and disturbance", collapsed=True, **card),
+            pn.Card(*[f.panel for f in self.initial_state.values()],
+                    title="Initial state", collapsed=True, **card),
             sizing_mode="stretch_width",
         )  # fmt: skip

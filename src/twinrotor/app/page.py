@@ -3,9 +3,10 @@
 Every input change reruns the whole compiled simulation (``runs.run``). Widget callbacks
 may run outside the Bokeh document's lock, so every change of a Bokeh model (plots, rig)
 happens in a next-tick callback of the session (``_soon``), which holds it; changes that
-arrive while one is pending are merged into it. A run expected to take longer than
-:data:`PROGRESS_AFTER` shows a progress bar first: the bar is sent to the browser, then
-the run starts on the tick after. A run that fails (a diverging state,
+arrive while one is pending are merged into it. Every run shows a busy sign first (in
+the window's corner, with the expected time once the last run's speed says it is longer
+than :data:`PROGRESS_AFTER`): the sign is sent to the browser, then the run starts on the
+tick after, and the sign goes when the run has ended. A run that fails (a diverging state,
 a controller error, a config the library refuses) leaves the last good run on screen and
 shows the simulator's message above the plots, naming the controller of the run shown;
 a label above the rig always names it (it changes only when a run succeeds). A successful
@@ -15,6 +16,7 @@ run also clears the message of a value refused before it.
 from __future__ import annotations
 
 import time
+import urllib.parse
 from collections.abc import Callable
 
 import panel as pn
@@ -29,6 +31,13 @@ from twinrotor.app.views import MAX_PINS, TimePlots, metrics_html, poles_html
 __all__ = ["TuningApp"]
 
 PROGRESS_AFTER = 0.3  # s of expected wall time
+CONTROLS_WIDTH = 330  # px of the controls column
+REBUILD_AFTER_MS = 100  # between the busy sign and a rebuild of the controls
+RUN_AFTER_MS = 20  # between the busy sign and a run
+#: the busy sign stays in the window's top right corner, wherever the page is scrolled
+BUSY_STYLE = {"position": "fixed", "top": "8px", "right": "16px", "z-index": "1000",
+              "background": "#fff8e1", "border": "1px solid #f0c36d", "border-radius": "4px",
+              "padding": "4px 10px", "box-shadow": "0 1px 4px rgba(0,0,0,0.2)"}  # fmt: skip
 RUN_ERRORS = (RuntimeError, ConfigError, ParameterError, ValueError)  # SimulationDiverged,
 # ControllerError are RuntimeErrors; every message is the library's own
 
@@ -51,14 +60,17 @@ class TuningApp:
         self._seconds_per_sim_second = 0.002
         self.status = pn.pane.Alert("", alert_type="danger", visible=False,
                                     css_classes=["run-error"], sizing_mode="stretch_width")
-        self.progress = pn.indicators.Progress(active=True, visible=False, width=300,
+        self.progress = pn.indicators.Progress(active=True, width=200,
                                                css_classes=["run-progress"])  # fmt: skip
-        self.progress_text = pn.pane.HTML("", visible=False)
+        self.progress_text = pn.pane.HTML("", styles={"font-size": "13px"})
+        self.busy = pn.Row(self.progress, self.progress_text, visible=False,
+                           css_classes=["run-busy"], styles=BUSY_STYLE)  # fmt: skip
         self.shown = pn.pane.HTML("", css_classes=["plots-controller"],
                                   styles={"font-size": "14px"})
         self.timing = pn.pane.HTML("", css_classes=["run-timing"],
                                    styles={"font-size": "11px", "color": "#555"})
-        self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS])
+        self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS],
+                                    width=330, styles={"overflow-x": "auto"})  # pins scroll
         self.poles = pn.pane.HTML("", css_classes=["poles-pane"], stylesheets=[CSS])
         self.export = Export()
         self.pin_button = pn.widgets.Button(label="Pin this run", color="primary",
@@ -70,13 +82,33 @@ class TuningApp:
         self._pending: set[str] = set()
         self.plots = TimePlots(self.nominal.u_max)
         self.rig = RigAnimation(self.nominal, self._frame, self._soon)
-        self.controls = Controls(self.request_run)
+        self._location = pn.state.location if self._in_server() else None
+        self.controls = Controls(self.request_run,
+                                 lambda fn: self._busy_then(fn, REBUILD_AFTER_MS),
+                                 initial=self._query())  # fmt: skip
         self._last_pole_point: tuple[float, float] | None = None
         self._do_run()
 
-    def _soon(self, fn: Callable[[], None]) -> None:
-        """Run ``fn`` with the document's lock: on the next tick in a server session (once,
-        however often it is asked for before then), at once elsewhere (Jupyter, tests)."""
+    def _in_server(self) -> bool:
+        return self._doc is not None and self._doc.session_context is not None
+
+    def _query(self) -> dict[str, str]:
+        """The query of the address the page was opened at (empty outside a server)."""
+        if not self._in_server():
+            return {}
+        args = pn.state.session_args or {}
+        return {k: v[-1].decode(errors="replace") for k, v in args.items() if v}
+
+    def _write_url(self) -> None:
+        """Put the controls of the run shown into the address bar (a new history entry)."""
+        if self._location is not None:
+            query = urllib.parse.urlencode(self.controls.url_state(), safe=",")
+            self._location.search = "?" + query
+
+    def _soon(self, fn: Callable[[], None], after_ms: int = 0) -> None:
+        """Run ``fn`` with the document's lock: on the next tick (or ``after_ms`` later) in a
+        server session (once, however often it is asked for before then), at once elsewhere
+        (Jupyter, tests)."""
         doc = self._doc
         if doc is None or doc.session_context is None:
             fn()
@@ -90,26 +122,41 @@ class TuningApp:
             self._pending.discard(key)
             fn()
 
-        doc.add_next_tick_callback(tick)
+        if after_ms:
+            doc.add_timeout_callback(tick, after_ms)
+        else:
+            doc.add_next_tick_callback(tick)
 
     # -- runs ---------------------------------------------------------------------------
     def request_run(self) -> None:
         self._soon(self._start_run)
 
     def _start_run(self) -> None:
-        settings = self.controls.settings()
-        expected = self._seconds_per_sim_second * settings.duration
-        if expected > PROGRESS_AFTER and self._doc is not None:
-            self.progress.visible = self.progress_text.visible = True
-            self.progress_text.object = (
-                f"simulating {settings.duration:g} s at dt = {settings.dt * 1000:g} ms "
-                f"(about {expected:.1f} s) …"
-            )
-            self._soon(self._do_run)
-        else:
-            self._do_run()
+        """Show the busy sign, then run a moment later (so the sign reaches the browser
+        before the run blocks the server)."""
+        self._busy_then(self._do_run, RUN_AFTER_MS)
+
+    def _busy_then(self, fn: Callable[[], None], after_ms: int = 0) -> None:
+        """Show the busy sign, then run ``fn`` on the next tick (or ``after_ms`` later): a run,
+        or a rebuild of the controls (a controller switch makes dozens of widgets, whose
+        drawing holds up the browser: the pause lets it draw the sign first)."""
+        c = self.controls
+        duration, dt = float(c.duration.value), c.dt.value
+        expected = self._seconds_per_sim_second * duration
+        about = f" (about {expected:.1f} s)" if expected > PROGRESS_AFTER else ""
+        self.progress_text.object = (f"<span>simulating {duration:g} s of {c.kind.value} at "
+                                     f"dt = {dt:g} ms{about} …</span>")  # fmt: skip
+        self.busy.visible = True
+        self._soon(fn, after_ms)
 
     def _do_run(self) -> None:
+        """Run and show the run; the busy sign goes once everything is sent."""
+        try:
+            self._run_and_show()
+        finally:
+            self.busy.visible = False
+
+    def _run_and_show(self) -> None:
         settings = self.controls.settings()
         start = time.perf_counter()
         try:
@@ -117,13 +164,12 @@ class TuningApp:
         except RUN_ERRORS as exc:
             self._fail(exc)
             return
-        finally:
-            self.progress.visible = self.progress_text.visible = False
         wall = time.perf_counter() - start
         self._seconds_per_sim_second = max(wall, 1e-3) / settings.duration
         self.current = run
         self.status.visible = False
         self.controls.clear_messages()
+        self._write_url()
         self.shown.object = (f"<span>plots and metrics: <b data-controller="
                              f"'{settings.controller}'>{settings.controller}</b></span>")
         self.plots.show(run)
@@ -195,6 +241,15 @@ class TuningApp:
         self.metrics.object = metrics_html(self.current, self.pins)
 
     # -- layout -------------------------------------------------------------------------
+    def _top_row(self) -> pn.Row:
+        """The rig, then metrics and poles side by side; the poles go under the metrics when
+        the window is too narrow for both."""
+        metrics = pn.Column("### Metrics", self.metrics,
+                            pn.Row(self.pin_button, self.clear_button), width=340)
+        poles = pn.Column("### Poles of the linearization", self.poles, width=380)
+        tables = pn.FlexBox(metrics, poles, flex_wrap="wrap", sizing_mode="stretch_width")
+        return pn.Row(self.rig.panel(), tables, sizing_mode="stretch_width")
+
     def panel(self) -> pn.viewable.Viewable:
         header = pn.pane.HTML(
             "<h2 style='margin:4px 0'>twinrotor: tune the TRMS cascade</h2>"
@@ -203,20 +258,15 @@ class TuningApp:
             "it exactly.</span>"
         )
         right = pn.Column(
+            self.busy,
             self.shown,
-            pn.Row(
-                self.rig.panel(),
-                pn.Column("### Metrics", self.metrics,
-                          pn.Row(self.pin_button, self.clear_button)),
-                pn.Column("### Poles of the linearization", self.poles),
-            ),
+            self._top_row(),
             self.status,
-            pn.Row(self.progress, self.progress_text),
             *[pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.plots.figures],
             self.timing,
             self.export.panel(),
             sizing_mode="stretch_width",
         )
-        left = pn.Column(self.controls.panel(), width=380)
+        left = pn.Column(self.controls.panel(), width=CONTROLS_WIDTH)
         return pn.Column(header, pn.Row(left, right, sizing_mode="stretch_width"),
                          sizing_mode="stretch_width")
