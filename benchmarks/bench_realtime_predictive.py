@@ -9,7 +9,8 @@ same config, which equals its simulation). Prints the runner's timing (overruns,
 bridged periods), the plans computed beside the loop (count, time, late ones) and the
 settled errors of the twin's true state in both modes, and their ratio.
 
-    python benchmarks/bench_realtime_predictive.py --rate 500 --load 1
+    python benchmarks/bench_realtime_predictive.py --rate 500 --load 1 --latency 0.045
+    python benchmarks/bench_realtime_predictive.py --rate 500 --load 1 --horizon 0
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ CLI = [sys.executable, "-m", "twinrotor.cli"]
 RES = 2 * math.pi / 4096
 
 
-def plant_config(run: int, rate: float, duration: float, latency: float) -> dict:
+def plant_config(run: int, rate: float, duration: float, latency: float,
+                 horizon: float | None = None) -> dict:
     """The study's run ``run`` as a single config: its plant, start and controller."""
     cfg, raw = load_study(STUDY)
     settings = resolve_settings(raw, runs=max(1000, run + 1))
@@ -56,6 +58,8 @@ def plant_config(run: int, rate: float, duration: float, latency: float) -> dict
     out["sensors"] = {"resolution_psi": RES, "resolution_phi": RES}
     out["estimator"] = {"kind": "kalman"}
     out["controller"].setdefault("predictive", {})["plan_latency"] = latency
+    if horizon is not None:
+        out["controller"]["predictive"]["horizon"] = horizon
     return out
 
 
@@ -94,13 +98,17 @@ def main() -> None:
     ap.add_argument("--after", type=float, default=20.0)
     ap.add_argument("--latency", type=float, default=0.04, help="plan_latency, s")
     ap.add_argument("--load", type=int, default=1)
+    ap.add_argument("--horizon", type=float, default=None,
+                    help="the stage's horizon, s (default the study's 3 s; 0: the law alone, "
+                    "for the overruns the machine causes without planning)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         cfg_path = Path(tmp) / "plant.toml"
         cfg_path.write_bytes(tomli_w.dumps(
-            plant_config(args.run, args.rate, args.duration, args.latency)).encode())
+            plant_config(args.run, args.rate, args.duration, args.latency,
+                         args.horizon)).encode())
         results["lock-step"] = play(cfg_path, Path(tmp), "lockstep", True, args.duration,
                                     args.after)
         hogs = cpu_hogs(args.load)

@@ -16,6 +16,7 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from twinrotor.control import cascade_robust as cr
 from twinrotor.control.dispatch import CASCADE_ROBUST
@@ -39,6 +40,10 @@ class Planner:
         if not self.active:
             return
         self.cstate[cr.EXTERNAL] = 1.0
+        # a re-plan's linear algebra on one BLAS thread: OpenBLAS's own threads would fight
+        # the loop and the rig for the cores (measured: 53 ms a plan beside a busy thread
+        # with two BLAS threads, 31 ms with one, 24-27 ms alone)
+        self.blas = threadpool_limits(1, user_api="blas")
         warm = self.cstate.copy()  # compile (or load) it now, not at the first request
         warm[cr.REQ_FIRST] = 1.0
         cr.compute_request(warm, self.gains, self.p)
@@ -70,6 +75,7 @@ class Planner:
     def close(self) -> None:
         if self.active:
             self.pool.shutdown(wait=False, cancel_futures=True)
+            self.blas.restore_original_limits()
 
     def stats(self) -> dict:
         """Plans computed beside the loop, their time (p50, max) and how many arrived after

@@ -1,8 +1,9 @@
 """``twinrotor run``: the controller in a fixed-rate loop against a rig.
 
 Each period k: wait for the absolute deadline t_0 + k dt on the monotonic clock (sleep,
-then busy-wait the last ``BUSY_WAIT`` s), read the newest measurement, run the loop's
-compiled ``estimate_rates`` + ``law_step`` (``kernels.control_from_measurement``),
+then busy-wait the last ``BUSY_WAIT`` s, at most a tenth of the period), read the newest
+measurement, run the loop's compiled ``estimate_rates`` + ``law_step``
+(``kernels.control_from_measurement``),
 apply the safety layer (soft angle limits, voltage clamp, optional du/dt limit) and write
 the command. In lock-step mode the rig paces the loop instead (no waiting), which makes a
 run equal to ``twinrotor.simulate`` of the same config.
@@ -54,7 +55,8 @@ from twinrotor.simulation import layout as L
 from twinrotor.simulation.run import kernel_inputs
 from twinrotor.simulation.step import SCRATCH_DIAG, SCRATCH_MEASURED, SCRATCH_REF, new_scratch
 
-BUSY_WAIT = 1e-3  # s, the last part of each period is busy-waited (at most a quarter)
+BUSY_WAIT = 1e-3  # s, the last part of each period is busy-waited (at most a tenth)
+BUSY_SHARE = 0.1  # (a quarter at 500 Hz kept a core's quarter from the predictive stage)
 DEFAULT_ESTIMATOR = "kalman"  # run uses measured signals only
 TIMING = ("wall", "latency", "missed", "bridged", "meas_seq", "meas_t")
 COLUMNS = (*L.SIGNALS, *TIMING)
@@ -148,7 +150,7 @@ def _periods(rig, cfg, safety, log, on_start, sensors, checks, controller, refer
     last_u = (0.0, 0.0)
     if on_start is not None:
         on_start()
-    busy = min(BUSY_WAIT, dt / 4)
+    busy = min(BUSY_WAIT, BUSY_SHARE * dt)
     start = heard = time.monotonic()
     for k in range(n + 1):
         deadline = start + k * dt
