@@ -615,9 +615,14 @@ _WATCH_BUSY = """() => {
   const gains = [...doc._all_models.values()]
     .find(m => m.css_classes && m.css_classes.includes('gains-box'));
   const curves = doc.get_model_by_name('curves');
+  const select = [...doc._all_models.values()]
+    .find(m => m.css_classes && m.css_classes.includes('select-controller'));
   const seen = window._busy = {t0: performance.now(), shown: null, hidden: null, data: null,
-                               widgets: null, box: null};
+                               widgets: null, box: null, changed: null};
   const now = () => performance.now() - seen.t0;
+  select.property('value').change.connect(() => {
+    if (seen.changed === null) seen.changed = now();
+  });
   busy.property('visible').change.connect(() => {
     if (busy.visible && seen.shown === null) {
       seen.shown = now();
@@ -653,10 +658,15 @@ def test_a_controller_switch_shows_the_busy_sign_until_its_run_is_drawn(browser,
         assert box["width"] > 100 and box["height"] > 10, box
         assert box["y"] >= 0 and box["y"] + box["height"] <= 720, box
         assert box["x"] >= 0 and box["x"] + box["width"] <= 1280, box
-        print(f"busy sign: shown {seen['shown']:.0f} ms, new widgets {seen['widgets']:.0f} ms, "
-              f"hidden {seen['hidden']:.0f} ms, new curves {seen['data']:.0f} ms after the switch")
-        # up before the new controller's widgets are built, the slow part of a switch
+        print(f"busy sign: shown {seen['shown'] - seen['changed']:.0f} ms, new widgets "
+              f"{seen['widgets'] - seen['changed']:.0f} ms, hidden "
+              f"{seen['hidden'] - seen['changed']:.0f} ms, new curves "
+              f"{seen['data'] - seen['changed']:.0f} ms after the switch")
+        # up before the new controller's widgets are built, the slow part of a switch, and
+        # within a second of it (219 ms measured at load 1; the bound leaves room for a
+        # loaded machine, the sign used to come after the widgets, 12.7 s)
         assert seen["shown"] is not None and seen["shown"] < seen["widgets"] < seen["data"]
+        assert seen["changed"] is not None and seen["shown"] - seen["changed"] < 1000.0, seen
         assert seen["hidden"] is not None and seen["hidden"] > seen["shown"]
     finally:
         ctx.close()
