@@ -154,3 +154,102 @@ def test_one_solver_step_is_the_damped_gauss_newton_step() -> None:
     horizon.plan(z, x0, acc, ref, 0, 1, u_last, p, n_seg, seg_steps, every, h, weight, 1,
                  p[P.u_max], boundaries)
     np.testing.assert_allclose(z, expect, rtol=1e-6, atol=1e-9)
+
+
+# -- the tangent-linear Jacobian of a rollout ---------------------------------------------
+# States on and off the kinks of the rhs: at rest with both rotors stopped, both rotors
+# turning either way, a velocity just below zero.
+KINK_STATES = (
+    np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    X0,
+    np.array([-0.2, -0.6, -1e-3, 0.4, -120.0, 260.0]),
+)
+
+
+def central_step_jacobian(x, u_m, u_t, p, acc, h, eps=1e-6):
+    """d model_step / d(x, u_m, u_t) by central differences of model_step alone."""
+    out = np.empty((6, 8))
+    base = np.concatenate([x, [u_m, u_t]])
+    for v in range(8):
+        ends = []
+        for sign in (1.0, -1.0):
+            arg = base.copy()
+            arg[v] += sign * eps * max(1.0, abs(base[v]))
+            y = arg[:6].copy()
+            horizon.model_step(y, arg[6], arg[7], p, acc, h)
+            ends.append(y)
+        out[:, v] = (ends[0] - ends[1]) / (2.0 * eps * max(1.0, abs(base[v])))
+    return out
+
+
+@pytest.mark.parametrize("x", KINK_STATES[1:], ids=["rotors-both-ways", "rotors-reversed"])
+def test_step_jacobian_advances_as_model_step_and_matches_central_differences(x) -> None:
+    # off the kinks: the chain rule through the RK4 stages against central differences
+    # of the step itself (no code shared with step_jacobian but the model)
+    p, acc, h = Parameters().to_vector(), np.array([0.3, -0.1, 20.0, -5.0]), 0.005
+    expected = x.copy()
+    horizon.model_step(expected, 1.1, -0.6, p, acc, h)
+    got, ab = x.copy(), np.empty((6, 8))
+    horizon.step_jacobian(got, 1.1, -0.6, p, acc, h, ab, horizon.step_work())
+    np.testing.assert_array_equal(got, expected)  # the same arithmetic, bit for bit
+    reference = central_step_jacobian(x, 1.1, -0.6, p, acc, h)
+    np.testing.assert_allclose(ab, reference, rtol=1e-5, atol=1e-7 * np.abs(reference).max())
+
+
+def test_a_saturated_voltage_has_a_zero_column() -> None:
+    p, h = Parameters().to_vector(), 0.005
+    ab = np.empty((6, 8))
+    horizon.step_jacobian(X0.copy(), p[P.u_max], -p[P.u_max] - 1.0, p, np.zeros(4), h, ab,
+                          horizon.step_work())
+    assert np.all(ab[:, 6] == 0.0) and np.all(ab[:, 7] == 0.0)
+    horizon.step_jacobian(X0.copy(), 0.5 * p[P.u_max], 0.0, p, np.zeros(4), h, ab,
+                          horizon.step_work())
+    assert np.abs(ab[4, 6]) > 0.0 and np.abs(ab[5, 7]) > 0.0  # inside the limit: not zero
+
+
+@pytest.mark.parametrize("x", KINK_STATES, ids=["at-rest", "rotors-both-ways",
+                                                 "rotors-reversed"])
+def test_rollout_jacobian_is_the_rollouts_and_matches_its_forward_differences(x) -> None:
+    # the shipped horizon's shape (60 segments of 10 steps of 5 ms, a sample every 4),
+    # a plan inside the voltage limit that reverses both rotors
+    p = Parameters().to_vector()
+    n_seg, seg_steps, every, h = 60, 10, 4, 0.005
+    rng = np.random.default_rng(3)
+    z = rng.uniform(-0.9, 0.9, 2 * n_seg) * p[P.u_max]
+    acc = np.array([0.2, -0.1, 5.0, -3.0])
+    ref = horizon.taylor_reference(np.array([0.3, 0.1, 0.05, -0.1, 0.0, 0.01]),
+                                   n_seg * seg_steps + 1, h)
+    n_samples = n_seg * seg_steps // every
+    r_roll, r_jac = np.empty(2 * n_samples), np.empty(2 * n_samples)
+    b_roll, b_jac = np.empty((n_seg + 1, 6)), np.empty((n_seg + 1, 6))
+    horizon.rollout(x, 0, z, n_seg, seg_steps, every, h, p, acc, ref, 0, 1, r_roll, b_roll,
+                    True)
+    jac = np.zeros((2 * n_samples, 2 * n_seg))
+    horizon.rollout_jacobian(x, z, n_seg, seg_steps, every, h, p, acc, ref, 0, 1, r_jac, jac,
+                             b_jac)
+    np.testing.assert_array_equal(r_jac, r_roll)
+    np.testing.assert_array_equal(b_jac, b_roll)
+    fd = horizon.fd_jacobian(x, z, n_seg, seg_steps, every, h, p, acc, ref, 0, 1, b_roll,
+                             1e-6)
+    assert np.abs(jac - fd).max() < 1e-5 * np.abs(fd).max()
+    # a sample does not depend on the voltages of later segments
+    for s in range(0, n_samples, 17):
+        later = (s + 1) * every // seg_steps + 1
+        assert np.all(jac[2 * s:2 * s + 2, later:n_seg] == 0.0)
+
+
+def test_plan_with_the_tangent_jacobian_ends_where_forward_differences_do() -> None:
+    # the solver as it was (forward-difference Jacobian, 1e-4 V) and as shipped, from the
+    # same start on the shipped horizon: the same cost to 1 %
+    p = Parameters().to_vector()
+    n_seg, seg_steps, every, h, weight = 60, 10, 4, 0.005, 0.03
+    x0 = np.array([0.2, 0.0, 0.0, 0.0, 200.0, 0.0])
+    ref = horizon.taylor_reference(np.array([0.35, 0.2, 0.0, 0.05, 0.0, 0.0]),
+                                   n_seg * seg_steps + 1, h)
+    costs = []
+    for fd_eps in (0.0, 1e-4):
+        z = np.full(2 * n_seg, 0.5)
+        costs.append(horizon.plan(z, x0, np.zeros(4), ref, 0, 1, np.array([0.5, 0.5]), p,
+                                  n_seg, seg_steps, every, h, weight, 3, p[P.u_max],
+                                  np.empty((n_seg + 1, 6)), fd_eps))
+    assert costs[0] == pytest.approx(costs[1], rel=0.01)

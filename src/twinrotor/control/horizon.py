@@ -12,10 +12,12 @@ as a zero-order hold:
 - the **cost** is the sum of squares of both angle errors every ``every`` model steps plus
   ``weight`` x each voltage change between segments, the first against the voltage applied
   last (``rollout``, ``smoothness``);
-- the **solver** is Levenberg-Marquardt with a forward-difference Jacobian, whose column
-  for a segment re-simulates from that segment's start only, each step clipped to
-  +-u_max, at most ``iterations`` steps, warm-started from the previous plan shifted by one
-  segment (``plan``);
+- the **solver** is Levenberg-Marquardt, each step clipped to +-u_max, at most
+  ``iterations`` steps, warm-started from the previous plan shifted by one segment
+  (``plan``). Its Jacobian is carried along one rollout (``rollout_jacobian``): each
+  model step's derivative with respect to state and voltages (``step_jacobian``), chained
+  through the horizon, in place of one re-simulation per planned voltage
+  (``fd_jacobian``, kept as its check);
 - after each segment, the offsets move by ``gain`` x the acceleration that explains the
   velocities the model mispredicted: a <- a + gain (v - v_predicted) / segment
   (``replan``). A constant torque or rotor-acceleration error is thus learnt
@@ -87,11 +89,156 @@ def smoothness(z, n_seg: int, u_last, weight: float, r, offset: int) -> None:
             r[offset + a * n_seg + j] = weight * (z[a * n_seg + j] - prev)
 
 
+FD_STEP = 1e-7  # relative step of the rhs differences in ``step_jacobian``
+
+
+@njit(cache=True, error_model="numpy")
+def _rhs_offset(y, u_m: float, u_t: float, p, acc, out) -> None:
+    """dx/dt of the planning model (Eq. 45, no stops, plus the offsets ``acc``) into out."""
+    d = _rhs(y[0], y[1], y[2], y[3], y[4], y[5], u_m, u_t, p, 0.0, 0.0, 0)
+    for i in range(6):
+        out[i] = d[i] + (acc[i - 2] if i >= 2 else 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def step_work():
+    """Scratch arrays of ``step_jacobian``, allocated once per rollout."""
+    return (np.empty((4, 6)), np.empty((4, 6, 8)), np.empty(6), np.empty((6, 8)),
+            np.empty(6), np.empty(6), np.empty((6, 8)))
+
+
+@njit(cache=True, error_model="numpy")
+def step_jacobian(x, u_m: float, u_t: float, p, acc, h: float, ab, work) -> None:
+    """``model_step`` from x (x advanced in place, the same arithmetic) and its derivative
+    with respect to (x, u_m, u_t) into ``ab`` (6 x 8: A = dx_new/dx, then B = dx_new/du).
+
+    The chain rule through the four RK4 stages: k_s = f(y_s) with y_s = x + c_s h k_{s-1},
+    so dk_s = f'(y_s) (dx + c_s h dk_{s-1}) (+ df/du). f' comes from one-sided
+    differences of the rhs at each stage, one state or voltage at a time. The rhs has
+    kinks where a velocity or a rotor speed crosses zero (the Coulomb sgn of Eq. 49, the
+    direction-dependent thrust and drag coefficients): those four states are perturbed
+    away from zero, so that both points lie on the stage's side of the kink and no
+    derivative is a jump divided by the step. A voltage is perturbed upwards, as the
+    forward differences of a whole rollout are (at +u_max its column is 0: saturated).
+    ``work``: its scratch arrays (``step_work``)."""
+    k, dk, y, dy, f_base, f_step, fy = work  # fy: f'(y_s), df / d(y, u_m, u_t)
+    for s in range(4):
+        c = 0.0 if s == 0 else (h if s == 3 else 0.5 * h)
+        for i in range(6):
+            y[i] = x[i] + c * k[s - 1, i] if s > 0 else x[i]
+            for v in range(8):
+                dy[i, v] = (1.0 if i == v else 0.0) + (c * dk[s - 1, i, v] if s > 0 else 0.0)
+        _rhs_offset(y, u_m, u_t, p, acc, f_base)
+        k[s, :] = f_base
+        for v in range(8):
+            if v < 6:
+                saved = y[v]
+                step = FD_STEP * max(1.0, abs(saved))
+                if v >= 2 and saved < 0.0:
+                    step = -step
+                if v >= 2 and saved == 0.0:  # on a kink: difference on its upper side
+                    y[v] = saved + step
+                    _rhs_offset(y, u_m, u_t, p, acc, f_base)
+                y[v] = saved + (2.0 * step if v >= 2 and saved == 0.0 else step)
+                _rhs_offset(y, u_m, u_t, p, acc, f_step)
+                y[v] = saved
+            else:
+                step = FD_STEP * max(1.0, abs(u_m if v == 6 else u_t))
+                _rhs_offset(y, u_m + (step if v == 6 else 0.0),
+                            u_t + (step if v == 7 else 0.0), p, acc, f_step)
+            for i in range(6):
+                fy[i, v] = (f_step[i] - f_base[i]) / step
+            f_base[:] = k[s, :]
+        for i in range(6):
+            for v in range(8):
+                total = fy[i, v] if v >= 6 else 0.0
+                for m in range(6):
+                    total += fy[i, m] * dy[m, v]
+                dk[s, i, v] = total
+    for i in range(6):
+        x[i] += h / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
+        for v in range(8):
+            ab[i, v] = (1.0 if i == v else 0.0) + h / 6.0 * (
+                dk[0, i, v] + 2.0 * dk[1, i, v] + 2.0 * dk[2, i, v] + dk[3, i, v])
+
+
+@njit(cache=True, error_model="numpy")
+def rollout_jacobian(x_start, z, n_seg: int, seg_steps: int, every: int, h: float, p, acc,
+                     ref, k_ref: int, stride: int, r, jac, boundaries) -> None:
+    """``rollout`` of the whole plan (``store`` on) and, into jac's first rows, the
+    derivative of each error sample with respect to z: the sensitivities dx/dz carried
+    along the rollout by each step's A and B (``step_jacobian``). A voltage of segment j
+    enters x through B over segment j's steps, then through A only; a diverged sample
+    (see ``rollout``) has a zero row."""
+    x = x_start.copy()
+    sens = np.zeros((6, 2 * n_seg))
+    ab = np.empty((6, 8))
+    work = step_work()
+    column = np.empty(6)
+    for j in range(n_seg):
+        boundaries[j, :] = x
+        for step in range(seg_steps):
+            step_jacobian(x, z[j], z[n_seg + j], p, acc, h, ab, work)
+            for a in range(2):
+                for jj in range(j + 1):
+                    v = a * n_seg + jj
+                    column[:] = sens[:, v]
+                    for i in range(6):
+                        total = ab[i, 6 + a] if jj == j else 0.0
+                        for m in range(6):
+                            total += ab[i, m] * column[m]
+                        sens[i, v] = total
+            i = j * seg_steps + step + 1
+            if i % every == 0:
+                s = i // every - 1
+                k = k_ref + i * stride
+                e_psi = x[0] - ref[k, 0]
+                e_phi = x[1] - ref[k, 1]
+                if abs(e_psi) < DIVERGED and abs(e_phi) < DIVERGED:
+                    jac[2 * s, :] = sens[0, :]
+                    jac[2 * s + 1, :] = sens[1, :]
+                else:
+                    e_psi = e_phi = DIVERGED
+                    jac[2 * s, :] = 0.0
+                    jac[2 * s + 1, :] = 0.0
+                r[2 * s] = e_psi
+                r[2 * s + 1] = e_phi
+    boundaries[n_seg, :] = x
+
+
+@njit(cache=True, error_model="numpy")
+def fd_jacobian(x0, z, n_seg: int, seg_steps: int, every: int, h: float, p, acc, ref,
+                k_ref: int, stride: int, boundaries, eps: float):
+    """The error samples' derivative by forward differences of whole rollouts, the column
+    of segment j re-simulated from that segment's start (``boundaries`` from a stored
+    rollout of z): the reference ``rollout_jacobian`` is checked against, 20-30 times
+    dearer on the shipped horizon (benchmarks/bench_plan.py)."""
+    n_samples = n_seg * seg_steps // every
+    r = np.empty(2 * n_samples)
+    rollout(x0, 0, z, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride, r,
+            boundaries, True)
+    jac = np.zeros((2 * n_samples, 2 * n_seg))
+    r_trial = np.empty(2 * n_samples)
+    for v in range(2 * n_seg):
+        j = v % n_seg
+        z_trial = z.copy()
+        z_trial[v] += eps
+        r_trial[:] = r
+        rollout(boundaries[j], j, z_trial, n_seg, seg_steps, every, h, p, acc, ref, k_ref,
+                stride, r_trial, boundaries, False)
+        for q in range(2 * (j * seg_steps // every), 2 * n_samples):
+            jac[q, v] = (r_trial[q] - r[q]) / eps
+    return jac
+
+
 @njit(cache=True, error_model="numpy")
 def plan(z, x0, acc, ref, k_ref: int, stride: int, u_last, p, n_seg: int, seg_steps: int,
          every: int, h: float, weight: float, iterations: int, u_max: float,
-         boundaries) -> float:
-    """Levenberg-Marquardt on z in place (clipped to +-u_max); returns the final cost."""
+         boundaries, fd_eps: float = 0.0) -> float:
+    """Levenberg-Marquardt on z in place (clipped to +-u_max); returns the final cost.
+    The Jacobian of the error samples is ``rollout_jacobian``'s (with ``fd_eps`` > 0:
+    ``fd_jacobian``'s of that step, the solver as it was before the tangent-linear one,
+    kept for benchmarks/bench_plan.py), that of the smoothness rows constant."""
     n_samples = n_seg * seg_steps // every
     n_rows, n_vars = 2 * n_samples + 2 * n_seg, 2 * n_seg
     r = np.empty(n_rows)
@@ -100,25 +247,20 @@ def plan(z, x0, acc, ref, k_ref: int, stride: int, u_last, p, n_seg: int, seg_st
     smoothness(z, n_seg, u_last, weight, r, 2 * n_samples)
     cost = (r * r).sum()
     jac = np.zeros((n_rows, n_vars))
-    r_trial = np.empty(n_rows)
+    for a in range(2):
+        for j in range(n_seg):
+            jac[2 * n_samples + a * n_seg + j, a * n_seg + j] = weight
+            if j > 0:
+                jac[2 * n_samples + a * n_seg + j, a * n_seg + j - 1] = -weight
     trial_boundaries = np.empty_like(boundaries)
-    damping, eps = 1e-6, 1e-4
+    damping = 1e-6
     for _ in range(iterations):
-        jac[:, :] = 0.0
-        for v in range(n_vars):
-            j = v % n_seg
-            z_trial = z.copy()
-            z_trial[v] += eps
-            r_trial[:] = r
-            rollout(boundaries[j], j, z_trial, n_seg, seg_steps, every, h, p, acc, ref,
-                    k_ref, stride, r_trial, trial_boundaries, False)
-            for q in range(2 * (j * seg_steps // every), 2 * n_samples):
-                jac[q, v] = (r_trial[q] - r[q]) / eps
-        for a in range(2):
-            for j in range(n_seg):
-                jac[2 * n_samples + a * n_seg + j, a * n_seg + j] = weight
-                if j > 0:
-                    jac[2 * n_samples + a * n_seg + j, a * n_seg + j - 1] = -weight
+        if fd_eps > 0.0:
+            jac[:2 * n_samples, :] = fd_jacobian(x0, z, n_seg, seg_steps, every, h, p, acc,
+                                                 ref, k_ref, stride, trial_boundaries, fd_eps)
+        else:
+            rollout_jacobian(x0, z, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride,
+                             r, jac, trial_boundaries)
         normal = jac.T @ jac
         gradient = jac.T @ r
         scale = 0.0
