@@ -11,7 +11,14 @@ Run: ``python studies/cascade_robust_variants.py --runs 200 base "ki_m=[2,1]"
 
 ``--plants 46,93,109`` runs only those plants of the 1000-run study (same draws, by index)
 and prints each one's max error after 20 s (mrad): the screening of docs/controllers.md's
-"The 26, sorted", with ``--plants misses`` for the 26 plants the shipped config misses.
+"The 26, sorted", with ``--plants misses`` for the 26 plants the shipped config misses,
+and ``--plants handover`` for the plants on which the supervisor hands over to the
+predictive stage (found as the plants whose errors change when a stage that costs next to
+nothing, a one-segment horizon of one model step, is switched on: the hand-over is decided
+by the law alone, before the stage's settings matter). With ``handover`` each variant's
+line also gives the in-band share of the whole study, the other plants counted as the law
+leaves them: the way to screen the stage's own settings (``model_step``, ``horizon``,
+``iterations``, ...) at the cost of the hand-over plants alone.
 """
 
 from __future__ import annotations
@@ -56,6 +63,9 @@ def main() -> None:
         # the law alone: the predictive stage off unless a variant sets it
         flat, _ = stages.flatten(study["controller"])  # variants name the design's keys
         data = dict(study, controller={**flat, "horizon": 0.0, **variant(spec)})
+        if args.plants == "handover":
+            screen_stage(spec, study, args.uncertainty)
+            continue
         if args.plants:
             plants = MISSES if args.plants == "misses" else [int(i) for i in
                                                              args.plants.split(",")]
@@ -69,6 +79,51 @@ def main() -> None:
               f"lost {100 * (e > 0.3).mean():4.1f} %  median {1e3 * e.median():.2f} mrad  "
               f"p95 {1e3 * e.quantile(0.95):.1f} mrad  ({time.perf_counter() - start:.0f} s)",
               flush=True)  # fmt: skip
+
+
+_HANDOVER: dict = {}  # the law's errors and the hand-over plants, found once per run
+
+
+def screen_stage(spec: str, study: dict, uncertainty: float | None) -> None:
+    """One line: the variant of the shipped config (predictive stage as shipped unless
+    the variant changes it) on the hand-over plants, its time, and the whole study's
+    in-band share with the other plants as the law leaves them."""
+    import numpy as np
+
+    from exact_model_limit import settled_errors  # beside this file, in studies/
+    from twinrotor.config import from_dict
+    from twinrotor.montecarlo.engine import draw
+    from twinrotor.montecarlo.settings import resolve_settings
+
+    def config(changes: dict):
+        """The study's config with ``changes`` (design keys) in their sub-tables."""
+        controller = {k: dict(v) if isinstance(v, dict) else v
+                      for k, v in study["controller"].items()}
+        for key, value in changes.items():
+            controller.setdefault(stages.STAGE_OF[key], {})[key] = value
+        data = {k: v for k, v in study.items() if k != "montecarlo"}
+        return from_dict(dict(data, controller=controller))
+
+    cfg = config({})
+    settings = resolve_settings(study["montecarlo"], runs=1000, uncertainty=uncertainty)
+    draws = draw(cfg, settings)
+    if not _HANDOVER:
+        start = time.perf_counter()
+        law = settled_errors(config({"horizon": 0.0}), draws)
+        cheap = settled_errors(config({"horizon": 0.05, "segment": 0.05, "model_step": 0.05,
+                                       "iterations": 1}), draws)
+        plants = np.flatnonzero(~((law == cheap) | (np.isnan(law) & np.isnan(cheap))))
+        _HANDOVER.update(law=law, plants=plants)
+        print(f"hand-over plants: {len(plants)} of {len(law)} ({time.perf_counter() - start:.0f} s"
+              f" to find them): {' '.join(map(str, plants))}", flush=True)
+    law, plants = _HANDOVER["law"], _HANDOVER["plants"]
+    start = time.perf_counter()
+    e = settled_errors(config(variant(spec)), draws, runs=plants)
+    elapsed = time.perf_counter() - start
+    whole = law < settings.band
+    whole[plants] = e < settings.band
+    print(f"{spec:45s} hand-over plants in band {(e < settings.band).sum()} / {len(e)}, "
+          f"study {100 * whole.mean():.1f} %  ({elapsed:.0f} s)", flush=True)
 
 
 def screen(spec: str, data: dict, plants, uncertainty: float | None) -> None:

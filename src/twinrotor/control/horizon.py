@@ -166,43 +166,75 @@ def step_jacobian(x, u_m: float, u_t: float, p, acc, h: float, ab, work) -> None
 def rollout_jacobian(x_start, z, n_seg: int, seg_steps: int, every: int, h: float, p, acc,
                      ref, k_ref: int, stride: int, r, jac, boundaries) -> None:
     """``rollout`` of the whole plan (``store`` on) and, into jac's first rows, the
-    derivative of each error sample with respect to z: the sensitivities dx/dz carried
-    along the rollout by each step's A and B (``step_jacobian``). A voltage of segment j
-    enters x through B over segment j's steps, then through A only; a diverged sample
-    (see ``rollout``) has a zero row."""
+    derivative of each error sample with respect to z, from each step's A and B
+    (``step_jacobian``). Within segment j the steps' product Phi = A_k ... A_1 and
+    Bj = d x / d(u_m, u_t of segment j) are carried along; an error sample's row is then
+    Phi S (rows psi, phi) for the earlier segments' columns, S = dx/dz at the segment's
+    start, Bj for segment j's and zero for later ones, and S moves to Phi S | Bj at the
+    segment's end. A diverged sample (see ``rollout``) has a zero row."""
     x = x_start.copy()
-    sens = np.zeros((6, 2 * n_seg))
+    sens = np.zeros((6, 2 * n_seg))  # dx/dz at the current segment's start
     ab = np.empty((6, 8))
     work = step_work()
-    column = np.empty(6)
+    phi = np.empty((6, 6))
+    phi_new = np.empty((6, 6))
+    bj = np.empty((6, 2))
+    bj_new = np.empty((6, 2))
     for j in range(n_seg):
         boundaries[j, :] = x
+        phi[:, :] = 0.0
+        for i in range(6):
+            phi[i, i] = 1.0
+        bj[:, :] = 0.0
         for step in range(seg_steps):
             step_jacobian(x, z[j], z[n_seg + j], p, acc, h, ab, work)
-            for a in range(2):
-                for jj in range(j + 1):
-                    v = a * n_seg + jj
-                    column[:] = sens[:, v]
-                    for i in range(6):
-                        total = ab[i, 6 + a] if jj == j else 0.0
-                        for m in range(6):
-                            total += ab[i, m] * column[m]
-                        sens[i, v] = total
+            for i in range(6):
+                for c in range(6):
+                    total = 0.0
+                    for m in range(6):
+                        total += ab[i, m] * phi[m, c]
+                    phi_new[i, c] = total
+                for a in range(2):
+                    total = ab[i, 6 + a]
+                    for m in range(6):
+                        total += ab[i, m] * bj[m, a]
+                    bj_new[i, a] = total
+            phi[:, :] = phi_new
+            bj[:, :] = bj_new
             i = j * seg_steps + step + 1
             if i % every == 0:
                 s = i // every - 1
                 k = k_ref + i * stride
                 e_psi = x[0] - ref[k, 0]
                 e_phi = x[1] - ref[k, 1]
-                if abs(e_psi) < DIVERGED and abs(e_phi) < DIVERGED:
-                    jac[2 * s, :] = sens[0, :]
-                    jac[2 * s + 1, :] = sens[1, :]
-                else:
+                diverged = not (abs(e_psi) < DIVERGED and abs(e_phi) < DIVERGED)
+                if diverged:
                     e_psi = e_phi = DIVERGED
-                    jac[2 * s, :] = 0.0
-                    jac[2 * s + 1, :] = 0.0
                 r[2 * s] = e_psi
                 r[2 * s + 1] = e_phi
+                for row in range(2):
+                    q = 2 * s + row
+                    jac[q, :] = 0.0
+                    if diverged:
+                        continue
+                    for a in range(2):
+                        for jj in range(j):
+                            v = a * n_seg + jj
+                            total = 0.0
+                            for m in range(6):
+                                total += phi[row, m] * sens[m, v]
+                            jac[q, v] = total
+                        jac[q, a * n_seg + j] = bj[row, a]
+        for a in range(2):  # S at the next segment's start
+            for jj in range(j):
+                v = a * n_seg + jj
+                for i in range(6):
+                    total = 0.0
+                    for m in range(6):
+                        total += phi[i, m] * sens[m, v]
+                    bj_new[i, 0] = total
+                sens[:, v] = bj_new[:, 0]
+            sens[:, a * n_seg + j] = bj[:, a]
     boundaries[n_seg, :] = x
 
 
