@@ -1,8 +1,9 @@
 """The predictive stage's re-plan: tangent-linear Jacobian against forward differences.
 
 cascade-robust's receding horizon (``twinrotor.control.horizon.plan``, the shipped
-settings: a 3 s horizon of 60 segments of 0.05 s, RK4 of 5 ms, an error sample every 4
-steps, 3 Levenberg-Marquardt iterations) follows the paper's reference for ``--duration``
+settings: a 3 s horizon of 60 segments of 0.05 s, RK4 of 10 ms, an error sample every 2
+steps, 3 Levenberg-Marquardt iterations; ``--model-step 0.005`` for the finer model the
+stage had before, with a sample every 4 steps) follows the paper's reference for ``--duration``
 s on a plant whose Table 1-5 entries are scaled by factors in [0.9, 1.1] (``--seed``),
 re-planning every segment with acceleration offsets learnt as ``replan`` does. At each
 re-plan the *same* problem (state, warm start, offsets, reference) is solved twice:
@@ -35,8 +36,10 @@ from twinrotor.model import layout as P
 from twinrotor.parameters import Parameters
 from twinrotor.references import PaperReference
 
-RESULTS = Path(__file__).resolve().parent / "results" / "plan.json"
-N_SEG, SEG_STEPS, EVERY, H, WEIGHT, ITERATIONS, GAIN = 60, 10, 4, 0.005, 0.03, 3, 0.2
+RESULTS = Path(__file__).resolve().parent / "results" / "plan.json"  # plan-H.json off 10 ms
+N_SEG, WEIGHT, ITERATIONS, GAIN = 60, 0.03, 3, 0.2
+SEGMENT, SAMPLE = 0.05, 0.02  # s: the re-planning period, the error samples' spacing
+SEG_STEPS, EVERY, H = 5, 2, 0.01  # the shipped model step; main() may change them
 FD_EPS = 1e-4  # the forward-difference step the solver used
 
 
@@ -79,7 +82,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0, help="s of reference followed")
     ap.add_argument("--seed", type=int, default=7, help="seed of the plant's scale factors")
+    ap.add_argument("--model-step", type=float, default=0.01, help="RK4 step of the model (s)")
     args = ap.parse_args()
+    global SEG_STEPS, EVERY, H
+    H = args.model_step
+    SEG_STEPS, EVERY = round(SEGMENT / H), round(SAMPLE / H)
     nominal, plant = Parameters().to_vector(), scaled_plant(args.seed)
     reference = PaperReference()
     sample = reference.evaluate(0.0)
@@ -88,7 +95,8 @@ def main() -> None:
     segment = SEG_STEPS * H
     # compile both paths before timing
     for fd_eps in (0.0, FD_EPS):
-        timed_plan(z.copy(), x, acc, horizon.taylor_reference(sample, 601, H), u_last,
+        timed_plan(z.copy(), x, acc, horizon.taylor_reference(sample, N_SEG * SEG_STEPS + 1, H),
+                   u_last,
                    nominal, fd_eps)
     times: dict[str, list[float]] = {"tangent": [], "fd": []}
     cost_ratio, jac_diff, errors = [], [], []
@@ -118,6 +126,7 @@ def main() -> None:
     late = np.array(errors[len(errors) // 2:])
     result = {
         "plans": n_plans,
+        "model_step": H,
         "median_ms": {k: 1e3 * v for k, v in med.items()},
         "p90_ms": {k: 1e3 * v for k, v in p90.items()},
         "speed_up_median": med["fd"] / med["tangent"],
@@ -128,7 +137,8 @@ def main() -> None:
         "share_tangent_better_1pct": float(np.mean(np.array(cost_ratio) < 0.99)),
         "max_abs_error_second_half_rad": late.max(axis=0).tolist(),
     }
-    print(f"{n_plans} re-plans of a 3 s horizon (60 segments, 3 iterations), same problems:")
+    print(f"{n_plans} re-plans of a 3 s horizon (60 segments, RK4 of {1e3 * H:g} ms, "
+          "3 iterations), same problems:")
     for name in ("tangent", "fd"):
         print(f"  {name:8s} median {1e3 * med[name]:6.2f} ms   p90 {1e3 * p90[name]:6.2f} ms")
     print(f"  fd / tangent (median): {result['speed_up_median']:.2f}x")
@@ -140,7 +150,8 @@ def main() -> None:
     print(f"  tracking over the second half: max |e_psi| {late[:, 0].max():.4f} rad, "
           f"max |e_phi| {late[:, 1].max():.4f} rad")
     RESULTS.parent.mkdir(exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
+    out = RESULTS if H == 0.01 else RESULTS.with_name(f"plan-{H:g}.json")
+    out.write_text(json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from twinrotor.control.designs import CascadeRobustController
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_GAINS = {"kp_e", "kd_m", "kp_m"}
 
-# configs/cascade-robust.toml as it was before the stages had sub-tables (its values)
+# configs/cascade-robust.toml written as before the stages had sub-tables (its values)
 FLAT = """
 [controller]
 kind = "cascade-robust"
@@ -43,8 +43,8 @@ reaction_zero = 6.0
 zero_floor = 0.4
 horizon = 3.0
 segment = 0.05
-model_step = 0.005
-error_every = 4
+model_step = 0.01
+error_every = 2
 smooth_weight = 0.03
 iterations = 3
 offset_gain = 0.2

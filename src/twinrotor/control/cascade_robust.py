@@ -84,12 +84,13 @@ config groups their keys the same way):
    that cannot predict the plant, for example pinned at a stop, would only drift).
    Settings: ``model_step`` (s), ``error_every``, ``smooth_weight`` (rad/V),
    ``iterations``, ``offset_gain``; see the horizon module. Each re-plan costs about
-   30 ms of computing (a 3 s horizon, 3 iterations). With ``plan_latency`` > 0 a re-plan
-   is *deferred*: asked for at the segment's start (its inputs into the request slots),
-   computed (``compute_request``), and adopted ``plan_latency`` later, the loop holding
-   the last plan's next segment meanwhile; on a real-time rig (``EXTERNAL``) the runner
-   computes the requests in a thread beside its loop (``rig.planner``), so the loop never
-   waits, and the simulation with the same latency predicts what the rig does.
+   6 ms of computing (a 3 s horizon, 3 iterations; benchmarks/bench_plan.py). With
+   ``plan_latency`` > 0 a re-plan is *deferred*: asked for at the segment's start (its
+   inputs into the request slots), computed (``compute_request``), and adopted
+   ``plan_latency`` later, the loop holding the last plan's next segment meanwhile; on a
+   real-time rig (``EXTERNAL``) the runner computes the requests in a thread beside its
+   loop (``rig.planner``), so the loop never waits, and the simulation with the same
+   latency predicts what the rig does.
 9. Gravity fit for the planning model (``fit_gravity``). On the plants the predictive
    stage alone still missed, the constant pitch offset was not the trouble: their gravity torque
    g (l_T1 m_T1 cos psi + l_T2 m_T2 sin psi) of Eq. 51 has another *slope*. l_T1 m_T1 is

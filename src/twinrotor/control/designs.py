@@ -283,8 +283,8 @@ class CascadeRobustController(CascadeController):
                                   ge=0)] = 3.0
     segment: Annotated[float, key("length of one planned voltage pair, also the re-planning "
                                   "period", "s", gt=0)] = 0.05
-    model_step: Annotated[float, key("RK4 step of the planning model", "s", gt=0)] = 0.005
-    error_every: Annotated[int, key("model steps between the plan's error samples", ge=1)] = 4
+    model_step: Annotated[float, key("RK4 step of the planning model", "s", gt=0)] = 0.01
+    error_every: Annotated[int, key("model steps between the plan's error samples", ge=1)] = 2
     smooth_weight: Annotated[float, key("cost weight of each planned voltage change", "rad/V",
                                         ge=0)] = 0.03
     iterations: Annotated[int, key("Levenberg-Marquardt steps per re-plan", ge=1)] = 3

@@ -164,10 +164,10 @@ def predictive_note(cfg, *, lockstep: bool) -> str | None:
     ctrl = cfg.controller
     if lockstep or getattr(ctrl, "horizon", 0.0) == 0.0 or ctrl.plan_latency > 0.0:
         return None
-    return ("cascade-robust's predictive stage re-plans beside the loop (about 30 ms a "
-            "plan) and uses each plan once it arrives; set [controller.predictive] "
-            "plan_latency to about the plan_time_max_s of timing.json so that a simulation "
-            "of the config predicts the rig")
+    return ("cascade-robust's predictive stage re-plans beside the loop (about 6 ms a "
+            "plan, more beside a busy loop) and uses each plan once it arrives; set "
+            "[controller.predictive] plan_latency to about the plan_time_max_s of "
+            "timing.json so that a simulation of the config predicts the rig")
 
 
 def _timing_line(report: dict, cfg) -> str:
