@@ -2,7 +2,7 @@
 
 Run:  python benchmarks/bench_speed.py            (full, about 10 min on 2 loaded cores)
       python benchmarks/bench_speed.py --quick    (20 s horizon, fewer repeats, ~2 min)
-      python benchmarks/bench_speed.py --goals    (the goals table only, ~3 min)
+      python benchmarks/bench_speed.py --goals    (the goals table only, ~11 min; --no-study: ~3)
 
 Prints a table; with --out FILE also writes the raw figures as JSON (the README's come
 from --out benchmarks/results/speed.json). Figures
@@ -490,7 +490,9 @@ def print_table(r: dict) -> None:
 SPEED_GOALS = {"scalar_loop_vs_c_reference_400s": 1.2,
                "scalar_loop_vs_c_reference_400s_cpu": 1.2,
                "scalar_loop_vs_c_reference_400s_every1000": 1.2, "batch_1000x60s_s": 6.0,
-               "vector_env_256_steps_per_s": 400e3, "cold_cli_simulate_s": 10.0}
+               "vector_env_256_steps_per_s": 400e3, "cold_cli_simulate_s": 5.0,
+               "robust_study_1000_s": 300.0}
+ROBUST_STUDY = Path(__file__).resolve().parents[1] / "configs" / "montecarlo-cascade-robust.toml"
 
 
 def _uptime() -> str:
@@ -505,8 +507,24 @@ def bench_cold_cli(rounds: int = 3) -> dict:
     return bench_cold_start.cold_start(rounds, plots=True)
 
 
-def run_goals(repeats: int) -> dict:
-    """The speed goals table (docs/performance.md) in one run: C ratio, batch, env, cold start."""
+def bench_robust_study() -> dict:
+    """cascade-robust's ±10 % study (1000 plants, predictive stage on) through the command
+    line, in a child process: its own wall time (summary.json) and share in band."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "study"
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "twinrotor.cli", "montecarlo", "--config",
+                        str(ROBUST_STUDY), "--out", str(out), "--no-plots", "--no-progress"],
+                       check=True, capture_output=True)
+        elapsed = time.perf_counter() - start
+        summary = json.loads((out / "summary.json").read_text())
+    return {"wall_s": summary["wall_time_s"], "process_s": elapsed,
+            "fraction_in_band": summary["fraction_in_band"]}
+
+
+def run_goals(repeats: int, study: bool = True) -> dict:
+    """The speed goals table (docs/performance.md) in one run: C ratio, batch, env, cold
+    start and (``study``) cascade-robust's ±10 % study."""
     import bench_c_reference as cref
     import bench_gym
 
@@ -547,6 +565,11 @@ def run_goals(repeats: int) -> dict:
               "batch_1000x60s_s": b["wall_s"],
               "vector_env_256_steps_per_s": rate,
               "cold_cli_simulate_s": r["cold_cli"]["cold_wall_s_median"]}
+    if study:
+        r["robust_study"] = bench_robust_study()
+        _log(f"  cascade-robust's ±10 % study, 1000 plants: {r['robust_study']['wall_s']:.0f} s,"
+             f" {100 * r['robust_study']['fraction_in_band']:.1f} % in band")
+        values["robust_study_1000_s"] = r["robust_study"]["wall_s"]
     r["goals"] = {
         k: {"value": v, "goal": SPEED_GOALS[k],
             "met": v >= SPEED_GOALS[k] if k.startswith("vector") else v <= SPEED_GOALS[k]}
@@ -571,12 +594,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="only the speed goals table (C ratio, batch, vector env, "
                     "cold start); with --out, also as JSON")
     ap.add_argument("--repeats", type=int, default=None, help="repeats (default 7, quick 3)")
+    ap.add_argument("--no-study", action="store_true",
+                    help="--goals without cascade-robust's ±10 %% study (about 8 min)")
     ap.add_argument("--out", type=Path, default=None,
                     help="also write the raw figures to this JSON file (default: print only)")
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 7)
     if args.goals:
-        r = run_goals(args.repeats or 5)
+        r = run_goals(args.repeats or 5, study=not args.no_study)
         if args.out is not None:
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps(r, indent=2) + "\n")
