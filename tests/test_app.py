@@ -31,7 +31,7 @@ from twinrotor import Parameters
 from twinrotor.app.gains import GAIN_TABLE, controller_fields, feedback_controllers
 from twinrotor.app.runs import METRIC_ROWS, Settings, config_tables, minmax_decimate
 from twinrotor.config import from_dict, load_config
-from twinrotor.control.designs import CONTROLLERS, CascadeController
+from twinrotor.control.designs import CONTROLLERS, CascadeController, CascadeRobustController
 from twinrotor.sampling import sample_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -573,7 +573,9 @@ def test_cascade_robust_runs_in_the_browser_and_the_label_follows(page):
     assert not page.locator(".text-horizon-0 input").is_visible()  # folded by default
     page.get_by_text("Predictive stage (advanced)").click()
     page.locator(".text-error_every-0 input").wait_for(state="visible")
-    assert page.locator(".text-error_every-0 input").input_value() == "4"
+    shipped = {f.name: f.default for f in dataclasses.fields(CascadeRobustController)}
+    assert page.locator(".text-error_every-0 input").input_value() == str(
+        shipped["error_every"])  # the design's own setting, shown as an integer
     page.screenshot(path=IMAGES / "app-cascade-robust.png", full_page=True)
 
 

@@ -243,8 +243,8 @@ def fd_jacobian(x0, z, n_seg: int, seg_steps: int, every: int, h: float, p, acc,
                 k_ref: int, stride: int, boundaries, eps: float):
     """The error samples' derivative by forward differences of whole rollouts, the column
     of segment j re-simulated from that segment's start (``boundaries`` from a stored
-    rollout of z): the reference ``rollout_jacobian`` is checked against, 20-30 times
-    dearer on the shipped horizon (benchmarks/bench_plan.py)."""
+    rollout of z): the reference ``rollout_jacobian`` is checked against, about 4 times
+    dearer on the shipped horizon (a whole re-plan: 3x, benchmarks/bench_plan.py)."""
     n_samples = n_seg * seg_steps // every
     r = np.empty(2 * n_samples)
     rollout(x0, 0, z, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride, r,
