@@ -52,7 +52,7 @@ def scaled_plant(seed: int) -> np.ndarray:
     return p * scale
 
 
-def timed_plan(z, x, acc, local, u_last, p, fd_eps: float) -> tuple[float, float]:
+def timed_plan(z, x, acc, local, u_last, p, fd_eps: float | None) -> tuple[float, float]:
     """plan() on z in place: (seconds, final cost)."""
     boundaries = np.empty((N_SEG + 1, 6))
     start = time.perf_counter()
@@ -94,7 +94,7 @@ def main() -> None:
     z, acc, u_last = np.zeros(2 * N_SEG), np.zeros(4), np.zeros(2)
     segment = SEG_STEPS * H
     # compile both paths before timing
-    for fd_eps in (0.0, FD_EPS):
+    for fd_eps in (None, FD_EPS):
         timed_plan(z.copy(), x, acc, horizon.taylor_reference(sample, N_SEG * SEG_STEPS + 1, H),
                    u_last,
                    nominal, fd_eps)
@@ -106,7 +106,7 @@ def main() -> None:
         local = horizon.taylor_reference(reference.evaluate(t), N_SEG * SEG_STEPS + 1, H)
         z_fd = z.copy()
         dt_fd, cost_fd = timed_plan(z_fd, x, acc, local, u_last, nominal, FD_EPS)
-        dt_tan, cost_tan = timed_plan(z, x, acc, local, u_last, nominal, 0.0)
+        dt_tan, cost_tan = timed_plan(z, x, acc, local, u_last, nominal, None)
         times["fd"].append(dt_fd)
         times["tangent"].append(dt_tan)
         cost_ratio.append(cost_tan / cost_fd)

@@ -247,7 +247,7 @@ def test_plan_with_the_tangent_jacobian_ends_where_forward_differences_do() -> N
     ref = horizon.taylor_reference(np.array([0.35, 0.2, 0.0, 0.05, 0.0, 0.0]),
                                    n_seg * seg_steps + 1, h)
     costs = []
-    for fd_eps in (0.0, 1e-4):
+    for fd_eps in (None, 1e-4):
         z = np.full(2 * n_seg, 0.5)
         costs.append(horizon.plan(z, x0, np.zeros(4), ref, 0, 1, np.array([0.5, 0.5]), p,
                                   n_seg, seg_steps, every, h, weight, 3, p[P.u_max],

@@ -266,11 +266,12 @@ def fd_jacobian(x0, z, n_seg: int, seg_steps: int, every: int, h: float, p, acc,
 @njit(cache=True, error_model="numpy")
 def plan(z, x0, acc, ref, k_ref: int, stride: int, u_last, p, n_seg: int, seg_steps: int,
          every: int, h: float, weight: float, iterations: int, u_max: float,
-         boundaries, fd_eps: float = 0.0) -> float:
+         boundaries, fd_eps=None) -> float:
     """Levenberg-Marquardt on z in place (clipped to +-u_max); returns the final cost.
-    The Jacobian of the error samples is ``rollout_jacobian``'s (with ``fd_eps`` > 0:
+    The Jacobian of the error samples is ``rollout_jacobian``'s (given ``fd_eps``:
     ``fd_jacobian``'s of that step, the solver as it was before the tangent-linear one,
-    kept for benchmarks/bench_plan.py), that of the smoothness rows constant."""
+    kept for benchmarks/bench_plan.py; without it numba prunes that branch, so the
+    controller's kernels do not compile it), that of the smoothness rows constant."""
     n_samples = n_seg * seg_steps // every
     n_rows, n_vars = 2 * n_samples + 2 * n_seg, 2 * n_seg
     r = np.empty(n_rows)
@@ -287,7 +288,7 @@ def plan(z, x0, acc, ref, k_ref: int, stride: int, u_last, p, n_seg: int, seg_st
     trial_boundaries = np.empty_like(boundaries)
     damping = 1e-6
     for _ in range(iterations):
-        if fd_eps > 0.0:
+        if fd_eps is not None:
             jac[:2 * n_samples, :] = fd_jacobian(x0, z, n_seg, seg_steps, every, h, p, acc,
                                                  ref, k_ref, stride, trial_boundaries, fd_eps)
         else:
