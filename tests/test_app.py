@@ -177,6 +177,97 @@ def test_poles_are_the_linearizations_eigenvalues_by_real_part():
     assert len(set(np.round(poles.real, 6))) > 2  # distinct real parts: the order is tested
 
 
+@pytest.fixture(scope="module")
+def saturated_run():
+    """The cascade with K_P^m = 60 on both axes: both voltages at their limit and both
+    errors swinging by radians until the end (a run that does not diverge)."""
+    from twinrotor import simulate
+
+    return simulate({"simulation": {"duration": 60.0},
+                     "controller": {"kind": "cascade", "kp_m": [60.0, 60.0]}})  # fmt: skip
+
+
+def test_a_saturated_limit_cycle_is_warned_about(saturated_run):
+    from twinrotor.app.run_checks import run_warnings
+
+    found = {(w.kind, w.signal): w.text for w in run_warnings(saturated_run)}
+    assert set(found) == {("saturation", "u_m"), ("saturation", "u_t"),
+                          ("limit-cycle", "e_psi"), ("limit-cycle", "e_phi")}  # fmt: skip
+    # the metric over the whole run (its own code) agrees: at least the settled 5/6 of it
+    assert saturated_run.metrics["u_m_sat_fraction"] > 0.8
+    assert "after t = 10 s" in found[("saturation", "u_m")]
+    e = saturated_run["psi_ref"] - saturated_run["psi"]
+    assert np.ptp(e[saturated_run.t > 35.0]) > 1.0  # radians: the swing is real
+
+
+@pytest.mark.parametrize("kind", ["cascade", "pid", "lqr", "cascade-plus", "cascade-robust"])
+def test_good_runs_of_every_controller_have_no_warning(kind):
+    """No false alarm on the paper's reference, with sensor noise and with a plant error
+    (PID's settled error is 0.11 rad there: large, but it follows the reference, no cycle)."""
+    from twinrotor import simulate
+    from twinrotor.app.run_checks import run_warnings
+
+    for extra in ({}, {"sensors": {"noise_psi": 2e-3, "noise_phi": 2e-3}},
+                  {"model": {"parameters": {"l_t": 0.3, "C_Tm_pos": 1.7e-5}}}):  # fmt: skip
+        result = simulate({"simulation": {"duration": 60.0}, "controller": {"kind": kind}}
+                          | extra)  # fmt: skip
+        assert run_warnings(result) == [], (kind, extra)
+
+
+def test_the_page_warns_in_its_banner_and_in_the_plot_titles(short_app):
+    short_app.controls.kind.value = "cascade"
+    short_app.controls.duration.text.value = "30"
+    try:
+        for axis in (0, 1):
+            short_app.controls.gain_fields["kp_m"][axis].text.value = "60"
+        assert short_app.warnings.visible
+        assert "u_m is saturated" in short_app.warnings.object
+        assert 'data-kind="limit-cycle"' in short_app.warnings.object
+        titles = {f.title.text.split("   ")[0]: f.title.text for f in short_app.plots.figures}
+        assert "⚠ u_m is saturated" in titles["voltages [V]"]
+        assert "⚠" not in titles["rotor speeds [rad/s]"]
+    finally:
+        short_app.controls.gain_fields["kp_m"][0].text.value = "13.2"
+        short_app.controls.gain_fields["kp_m"][1].text.value = "2.205"
+        short_app.controls.duration.text.value = "1"
+    assert not short_app.warnings.visible
+    assert all("⚠" not in f.title.text for f in short_app.plots.figures)
+
+
+def _closed_loop_rows(app) -> list[str]:
+    import re
+
+    table = re.search(r'data-which="closed loop">(.*?)</table>', app.poles.object).group(1)
+    return re.findall(r"<tr><td>([^<]*)</td>", table)
+
+
+def test_the_closed_loop_poles_follow_the_gains(short_app):
+    """The page's closed-loop table is closed_loop_poles of the run's own design and plant,
+    and a moved gain moves it."""
+    import re
+
+    from twinrotor.closed_loop import closed_loop_poles
+
+    short_app.controls.kind.value = "cascade"
+    before = _closed_loop_rows(short_app)
+    cfg = short_app.current.result.config
+    psi, phi = float(short_app.current.frames["psi_ref"][0]), float(
+        short_app.current.frames["phi_ref"][0])
+    expected = closed_loop_poles(cfg.controller, round(psi, 3), round(phi, 3), cfg.params,
+                                 cfg.dt)  # fmt: skip
+    assert len(before) == len(expected.s) == 6
+    shown = [float(re.match(r"[+-]\d+\.\d+", row).group(0)) for row in before]
+    np.testing.assert_allclose(shown, expected.s.real, atol=6e-5)  # 4 decimals shown
+    assert 'data-stable="true"' in short_app.poles.object
+    short_app.controls.gain_fields["kd_m"][0].text.value = "3"
+    try:
+        after = _closed_loop_rows(short_app)
+        assert after != before
+    finally:
+        short_app.controls.gain_fields["kd_m"][0].text.value = "8.2"
+    assert _closed_loop_rows(short_app) == before
+
+
 def test_plant_error_goes_to_the_plant_and_the_model_stays_nominal():
     s = Settings(spread=0.1, seed=7, errors={"l_t": 0.1, "C_Tm_pos": -0.2})
     cfg = from_dict(config_tables(s))
@@ -785,3 +876,40 @@ def test_a_gain_spanning_decades_has_a_log_scaled_slider(page):
     _drag(page, ".slider-kp_m-1", 40)
     value = float(box.input_value())
     assert value > 2.205 and handle_at() == pytest.approx(on_log_scale(value), abs=0.02)
+
+
+_CLOSED_LOOP = ".poles-pane table[data-which='closed loop']"
+
+
+@pytest.mark.slow
+def test_the_closed_loop_poles_move_with_a_gain_and_a_saturated_run_is_warned(page):
+    """In the browser: a dragged gain changes the closed-loop table; K_P^m = 60 typed on
+    both axes (a limit cycle at the voltage limits) shows the warning banner and the
+    voltage plot's title; the paper's gains typed back clear both."""
+    page.locator(_CLOSED_LOOP).wait_for()
+    poles = page.locator(_CLOSED_LOOP).inner_text()
+    assert page.locator(".loop-verdict").get_attribute("data-stable") == "true"
+    assert not page.locator(".run-warnings").is_visible()  # the paper's run: nothing to say
+    _drag(page, ".slider-kp_m-0", 20)
+    deadline = time.monotonic() + 60  # the panes live in shadow roots: poll the locator
+    while page.locator(_CLOSED_LOOP).inner_text() == poles and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert page.locator(_CLOSED_LOOP).inner_text() != poles
+    for axis in (0, 1):
+        field = page.locator(f".text-kp_m-{axis} input")
+        field.fill("60")
+        field.press("Enter")
+    banner = page.locator(".run-warnings")
+    banner.wait_for(state="visible", timeout=60_000)
+    saturation = page.locator(".run-warnings [data-kind='saturation']").first
+    saturation.wait_for(timeout=60_000)
+    assert "u_m is saturated" in saturation.inner_text()
+    titles = page.evaluate("() => [...Bokeh.documents[0]._all_models.values()]"
+                           ".filter(m => m.type === 'Title').map(m => m.text)")  # fmt: skip
+    assert any(t.startswith("voltages [V]") and "saturated" in t for t in titles), titles
+    page.screenshot(path=IMAGES / "app-warning.png", full_page=False)
+    for axis, value in ((0, "13.2"), (1, "2.205")):
+        field = page.locator(f".text-kp_m-{axis} input")
+        field.fill(value)
+        field.press("Enter")
+    banner.wait_for(state="hidden", timeout=60_000)

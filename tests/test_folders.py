@@ -142,7 +142,9 @@ def test_sigint_leaves_nothing(tmp_path):
 def test_sigkill_leftover_is_cleaned_after_the_grace_period_only(tmp_path):
     out = tmp_path / "run"
     proc = start([*LONG, "--out", str(out)], tmp_path)
-    assert wait_for(lambda: staging(tmp_path))
+    # the folder is made, then its marker written: a kill between the two leaves a folder
+    # with no marker, which no later run touches (as the foreign one below)
+    assert wait_for(lambda: any((p / MARKER).exists() for p in staging(tmp_path)))
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
     [left] = staging(tmp_path)

@@ -5,8 +5,13 @@ may run outside the Bokeh document's lock, so every change of a Bokeh model (plo
 happens in a next-tick callback of the session (``_soon``), which holds it; changes that
 arrive while one is pending are merged into it. Every run shows a busy sign first (in
 the window's corner, with the expected time once the last run's speed says it is longer
-than :data:`PROGRESS_AFTER`): the sign is sent to the browser, then the run starts on the
-tick after, and the sign goes when the run has ended. A run that fails (a diverging state,
+than :data:`PROGRESS_AFTER`): the sign is sent to the browser, then the run starts in a
+worker thread shared by the server's sessions (:data:`RUNS`; the compiled loop releases
+the GIL, so one session's run does not wait for another's), its result comes back to the
+session in a next-tick callback, and the sign goes when the newest run has ended. Below
+the plots' source, a run that ends can still be bad: its warnings (``run_checks``:
+saturation, a limit cycle, an unstable linearized loop) show above the plots and in the
+titles of the plots concerned. A run that fails (a diverging state,
 a controller error, a config the library refuses) leaves the last good run on screen and
 shows the simulator's message above the plots, naming the controller of the run shown;
 a label above the rig always names it (it changes only when a run succeeds). A successful
@@ -15,18 +20,21 @@ run also clears the message of a value refused before it.
 
 from __future__ import annotations
 
+import os
 import time
 import urllib.parse
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import panel as pn
 
-from twinrotor import ConfigError, ParameterError, Parameters
+from twinrotor import Parameters
 from twinrotor.app import runs
 from twinrotor.app.animation import RigAnimation
 from twinrotor.app.controls import Controls
 from twinrotor.app.export import Export
-from twinrotor.app.views import MAX_PINS, TimePlots, metrics_html, poles_html
+from twinrotor.app.run_checks import loop_warning
+from twinrotor.app.views import MAX_PINS, TimePlots, metrics_html, poles_html, warnings_html
 
 __all__ = ["TuningApp"]
 
@@ -38,8 +46,10 @@ RUN_AFTER_MS = 20  # between the busy sign and a run
 BUSY_STYLE = {"position": "fixed", "top": "8px", "right": "16px", "z-index": "1000",
               "background": "#fff8e1", "border": "1px solid #f0c36d", "border-radius": "4px",
               "padding": "4px 10px", "box-shadow": "0 1px 4px rgba(0,0,0,0.2)"}  # fmt: skip
-RUN_ERRORS = (RuntimeError, ConfigError, ParameterError, ValueError)  # SimulationDiverged,
-# ControllerError are RuntimeErrors; every message is the library's own
+#: the runs of every session of this server: the compiled loop releases the GIL, so two
+#: sessions simulate at the same time instead of one waiting for the other
+RUNS = ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2),
+                          thread_name_prefix="twinrotor-app-run")  # fmt: skip
 
 CSS = """
 table.metrics, table.poles {border-collapse: collapse; font-size: 13px;}
@@ -60,6 +70,10 @@ class TuningApp:
         self._seconds_per_sim_second = 0.002
         self.status = pn.pane.Alert("", alert_type="danger", visible=False,
                                     css_classes=["run-error"], sizing_mode="stretch_width")
+        self.warnings = pn.pane.Alert("", alert_type="warning", visible=False,
+                                      css_classes=["run-warnings"], sizing_mode="stretch_width")
+        self._loop_warning = None
+        self._run_id = 0
         self.progress = pn.indicators.Progress(active=True, width=200,
                                                css_classes=["run-progress"])  # fmt: skip
         self.progress_text = pn.pane.HTML("", styles={"font-size": "13px"})
@@ -150,21 +164,45 @@ class TuningApp:
         self._soon(fn, after_ms)
 
     def _do_run(self) -> None:
-        """Run and show the run; the busy sign goes once everything is sent."""
+        """Run the current settings in a worker thread (``RUNS``), in a server session; at
+        once elsewhere. Only the newest run requested is shown; the busy sign goes then."""
+        settings = self.controls.settings()
+        self._run_id += 1
+        run_id = self._run_id
+        if not self._in_server():
+            self._finish(run_id, settings, self._compute(settings))
+            return
+        doc = self._doc
+
+        def done(future: Future) -> None:  # in the worker: hand the result to the session
+            doc.add_next_tick_callback(lambda: self._finish(run_id, settings, future.result()))
+
+        RUNS.submit(self._compute, settings).add_done_callback(done)
+
+    @staticmethod
+    def _compute(settings: runs.Settings) -> tuple[runs.AppRun | BaseException, float]:
+        """(the run or the exception that stopped it, wall time): no widget is touched."""
+        start = time.perf_counter()
         try:
-            self._run_and_show()
+            outcome: runs.AppRun | BaseException = runs.run(settings)
+        except Exception as exc:
+            outcome = exc
+        return outcome, time.perf_counter() - start
+
+    def _finish(self, run_id: int, settings: runs.Settings,
+                computed: tuple[runs.AppRun | BaseException, float]) -> None:  # fmt: skip
+        if run_id != self._run_id:  # a newer run is under way: it will be shown instead
+            return
+        try:
+            self._show_run(settings, *computed)
         finally:
             self.busy.visible = False
 
-    def _run_and_show(self) -> None:
-        settings = self.controls.settings()
-        start = time.perf_counter()
-        try:
-            run = runs.run(settings)
-        except RUN_ERRORS as exc:
-            self._fail(exc)
+    def _show_run(self, settings: runs.Settings, run: runs.AppRun | BaseException,
+                  wall: float) -> None:  # fmt: skip
+        if isinstance(run, BaseException):
+            self._fail(run)
             return
-        wall = time.perf_counter() - start
         self._seconds_per_sim_second = max(wall, 1e-3) / settings.duration
         self.current = run
         self.status.visible = False
@@ -172,10 +210,12 @@ class TuningApp:
         self._write_url()
         self.shown.object = (f"<span>plots and metrics: <b data-controller="
                              f"'{settings.controller}'>{settings.controller}</b></span>")
-        self.plots.show(run)
+        self.plots.show(run, run.warnings)
         self.rig.show(run)
         self.export.show(run)
         self.metrics.object = metrics_html(run, self.pins)
+        self._loop_warning = None  # until the poles of this run are known
+        self._show_warnings()
         self._last_pole_point = None
         self._update_poles()
         self.timing.object = (
@@ -200,20 +240,42 @@ class TuningApp:
             self._update_poles()
 
     def _update_poles(self) -> None:
-        if self.current is None:
+        """The poles at the animation's operating point: at once when known, else computed
+        in a worker (the first time a law is linearized it is compiled: seconds)."""
+        run = self.current
+        if run is None:
             return
-        f = self.current.frames
-        k = min(self.rig.player.value, len(f["t"]) - 1)
-        point = (round(float(f["psi_ref"][k]), 3), round(float(f["phi_ref"][k]), 3))
+        point = runs.frame_point(run, self.rig.player.value)
         if point == self._last_pole_point:
             return
         self._last_pole_point = point
-        cfg = self.current.result.config
-        plant = self._poles(cfg.params, *point)
-        model = None
-        if cfg.controller.params != cfg.params:
-            model = self._poles(cfg.controller.params, *point)
-        self.poles.object = poles_html(*point, plant, model)
+        if point in run.closed_loop or not self._in_server():
+            self._show_poles(run, point)
+            return
+        doc = self._doc
+
+        def show_if_current() -> None:
+            if run is self.current and point == self._last_pole_point:
+                self._show_poles(run, point)
+
+        def done(_: Future) -> None:
+            doc.add_next_tick_callback(show_if_current)
+
+        RUNS.submit(runs.closed_loop_at, run, *point).add_done_callback(done)
+
+    def _show_poles(self, run: runs.AppRun, point: tuple[float, float]) -> None:
+        closed = runs.closed_loop_at(run, *point)
+        plant = self._poles(run.result.config.params, *point)
+        self.poles.object = poles_html(*point, closed, plant)
+        self._loop_warning = None if isinstance(closed, str) else loop_warning(closed)
+        self._show_warnings()
+
+    def _show_warnings(self) -> None:
+        found = [] if self.current is None else list(self.current.warnings)
+        if self._loop_warning is not None:
+            found.append(self._loop_warning)
+        self.warnings.object = warnings_html(found) if found else ""
+        self.warnings.visible = bool(found)
 
     @staticmethod
     def _poles(params: Parameters, psi: float, phi: float):
@@ -246,7 +308,7 @@ class TuningApp:
         the window is too narrow for both."""
         metrics = pn.Column("### Metrics", self.metrics,
                             pn.Row(self.pin_button, self.clear_button), width=340)
-        poles = pn.Column("### Poles of the linearization", self.poles, width=380)
+        poles = pn.Column("### Poles of the linearized loop", self.poles, width=380)
         tables = pn.FlexBox(metrics, poles, flex_wrap="wrap", sizing_mode="stretch_width")
         return pn.Row(self.rig.panel(), tables, sizing_mode="stretch_width")
 
@@ -262,6 +324,7 @@ class TuningApp:
             self.shown,
             self._top_row(),
             self.status,
+            self.warnings,
             *[pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.plots.figures],
             self.timing,
             self.export.panel(),

@@ -3,8 +3,11 @@
 :class:`Settings` is everything the controls set. :func:`config_tables` turns it into the
 config tables of ``twinrotor.simulate`` (the same tables ``twinrotor simulate --config``
 reads), :func:`run` simulates and prepares what the browser is sent: curves decimated to
-a few thousand points (min-max per bucket, so saturation chatter keeps its envelope) and
-the animation frames at a fixed simulated-time step.
+a few thousand points (min-max per bucket, so saturation chatter keeps its envelope), the
+animation frames at a fixed simulated-time step and the run's warnings (``run_checks``);
+:func:`closed_loop_at` gives the closed-loop poles at an operating point of the run
+(``twinrotor.closed_loop``). None of it touches a widget: the page calls both in a
+worker thread.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from typing import Any
 import numpy as np
 
 from twinrotor import Parameters, Result, simulate
+from twinrotor.app.run_checks import RunWarning, run_warnings
+from twinrotor.closed_loop import ClosedLoopPoles, closed_loop_poles
 from twinrotor.control import cascade_robust_stages
 from twinrotor.sampling import sample_parameters
 
@@ -26,8 +31,10 @@ __all__ = [
     "METRIC_ROWS",
     "AppRun",
     "Settings",
+    "closed_loop_at",
     "config_tables",
     "export_name",
+    "frame_point",
     "minmax_decimate",
     "poles_at",
     "run",
@@ -148,6 +155,8 @@ class AppRun:
     result: Result
     curves: dict[str, np.ndarray]  # name and "t_" + name, decimated
     frames: dict[str, np.ndarray]  # FRAME_SIGNALS every FRAME_DT
+    warnings: list[RunWarning] = field(default_factory=list)  # run_checks.run_warnings
+    closed_loop: dict[tuple[float, float], ClosedLoopPoles | str] = field(default_factory=dict)
 
     @property
     def metrics(self) -> dict[str, float]:
@@ -176,7 +185,29 @@ def run(s: Settings) -> AppRun:
         curves["t_" + name], curves[name] = minmax_decimate(t, _signal(result, name), CURVE_BUCKETS)
     stride = max(1, round(FRAME_DT / result.config.dt))
     frames = {name: result[name][::stride].copy() for name in FRAME_SIGNALS}
-    return AppRun(s, result, curves, frames)
+    return AppRun(s, result, curves, frames, run_warnings(result))
+
+
+def closed_loop_at(run: AppRun, psi: float, phi: float) -> ClosedLoopPoles | str:
+    """Closed-loop poles of ``run``'s controller on its plant at the trim (psi, phi), sampled
+    at its period (``twinrotor.closed_loop``), or the message saying why there are none.
+    Kept on the run by point: the animation asks again for the points it passes."""
+    point = (psi, phi)
+    if point not in run.closed_loop:
+        cfg = run.result.config
+        try:
+            run.closed_loop[point] = closed_loop_poles(cfg.controller, psi, phi, cfg.params,
+                                                       cfg.dt, cfg.substeps)  # fmt: skip
+        except ValueError as exc:  # TrimError is a ValueError
+            run.closed_loop[point] = str(exc)
+    return run.closed_loop[point]
+
+
+def frame_point(run: AppRun, k: int) -> tuple[float, float]:
+    """The reference (psi*, phi*) at animation frame k, rounded to 1 mrad (a trim point)."""
+    f = run.frames
+    k = min(max(k, 0), len(f["t"]) - 1)
+    return round(float(f["psi_ref"][k]), 3), round(float(f["phi_ref"][k]), 3)
 
 
 def poles_at(params: Parameters, psi: float, phi: float) -> np.ndarray:

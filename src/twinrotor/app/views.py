@@ -1,4 +1,4 @@
-"""The time plots (Bokeh), the metrics table and the poles table of the page.
+"""The time plots (Bokeh), the metrics table, the poles tables and the warnings of the page.
 
 The five plots share one ColumnDataSource (``name="curves"``) holding the decimated
 curves of the current run, and one x range; a vertical line follows the animation's
@@ -13,9 +13,11 @@ import numpy as np
 from bokeh.models import BoxAnnotation, ColumnDataSource, Range1d, Span
 from bokeh.plotting import figure
 
+from twinrotor.app.run_checks import RunWarning
 from twinrotor.app.runs import CURVES, METRIC_ROWS, AppRun
+from twinrotor.closed_loop import ClosedLoopPoles
 
-__all__ = ["MAX_PINS", "TimePlots", "metrics_html", "poles_html"]
+__all__ = ["MAX_PINS", "TimePlots", "metrics_html", "poles_html", "warnings_html"]
 
 MAX_PINS = 5
 PIN_COLORS = ("#7f7f7f", "#9467bd", "#8c564b", "#e377c2", "#bcbd22")
@@ -46,6 +48,8 @@ class TimePlots:
             ("rotor speeds [rad/s]", (("omega_m", BLUE, "ω_m"), ("omega_t", RED, "ω_t"))),
         )
         self.figures = []
+        self.titles = [title for title, _ in spec]
+        self.columns = {title: [col for col, _, _ in lines] for title, lines in spec}
         for title, lines in spec:
             fig = figure(
                 height=190, sizing_mode="stretch_width", x_range=self.x_range, title=title,
@@ -78,9 +82,18 @@ class TimePlots:
             fig.xaxis.axis_label = "t [s]" if title.startswith("rotor") else None
             self.figures.append(fig)
 
-    def show(self, run: AppRun) -> None:
+    def show(self, run: AppRun, found: list[RunWarning] = ()) -> None:
         self.source.data = {k: np.asarray(v) for k, v in run.curves.items()}
         self.x_range.start, self.x_range.end = 0.0, run.result.config.duration
+        self.mark(found)
+
+    def mark(self, found: list[RunWarning]) -> None:
+        """Each plot's title, with a warning about its signals appended."""
+        for fig, title in zip(self.figures, self.titles, strict=True):
+            notes = [w.text for w in found if w.kind != "unstable"
+                     and any(w.signal in (col, "e_" + col) for col in self.columns[title])]
+            fig.title.text = title + "".join(f"   ⚠ {n}" for n in notes)
+            fig.title.text_color = "#b35900" if notes else "#444444"
 
     def pin(self, slot: int, run: AppRun | None) -> None:
         if run is None:
@@ -133,19 +146,40 @@ def _pole_rows(poles: np.ndarray) -> str:
     return "".join(rows)
 
 
-def poles_html(psi: float, phi: float, plant: np.ndarray | str,
-               model: np.ndarray | str | None) -> str:  # fmt: skip
-    """Open-loop poles at the trim (psi, phi): the plant's, and the controller model's when
-    it differs. A string instead of poles is the trim's or linearization's message."""
-    out = [f"<p>trim at ψ* = {psi:+.3f} rad, φ* = {phi:+.3f} rad (the reference at the "
-           "animation's time); open loop, 1/s</p>"]  # fmt: skip
-    for title, poles in (("plant", plant), ("controller's model", model)):
-        if poles is None:
-            continue
-        if isinstance(poles, str):
-            out.append(f"<p><b>{title}</b>: {html.escape(poles)}</p>")
-            continue
-        out.append(f'<table class="poles" data-which="{title}"><thead><tr><th>{title}: pole'
-                   "</th><th>ω_n</th><th>ζ</th></tr></thead>"
-                   f"<tbody>{_pole_rows(poles)}</tbody></table>")  # fmt: skip
+def _pole_table(title: str, which: str, poles: np.ndarray) -> str:
+    return (f'<table class="poles" data-which="{which}"><thead><tr><th>{title}: pole'
+            "</th><th>ω_n</th><th>ζ</th></tr></thead>"
+            f"<tbody>{_pole_rows(poles)}</tbody></table>")  # fmt: skip
+
+
+def poles_html(psi: float, phi: float, closed: ClosedLoopPoles | str,
+               plant: np.ndarray | str) -> str:  # fmt: skip
+    """The closed-loop poles of the sampled loop at the trim (psi, phi) (they move with the
+    gains), then the plant's open-loop poles. A string instead of poles is the message of
+    the trim or the linearization that could not be made."""
+    out = [f"<p>at the trim ψ* = {psi:+.3f} rad, φ* = {phi:+.3f} rad (the reference at the "
+           "animation's time), in 1/s</p>"]  # fmt: skip
+    if isinstance(closed, str):
+        out.append(f"<p><b>closed loop</b>: {html.escape(closed)}</p>")
+    else:
+        verdict = ("stable" if closed.stable else
+                   f"<b class='unstable'>unstable</b> (|z| = {closed.spectral_radius:.4f})")
+        out.append(f'<p class="loop-verdict" data-stable="{str(closed.stable).lower()}">'
+                   f"closed loop, sampled every {1000 * closed.dt:g} ms: {verdict}; "
+                   "s = ln(z)/dt, the state measured exactly</p>")  # fmt: skip
+        out.append(_pole_table("closed loop", "closed loop", closed.s))
+        if closed.deadbeat:
+            out.append(f"<p class='note'>and {closed.deadbeat} deadbeat modes of the "
+                       "controller's memories (z = 0)</p>")  # fmt: skip
+    if isinstance(plant, str):
+        out.append(f"<p><b>plant, open loop</b>: {html.escape(plant)}</p>")
+    else:
+        out.append(_pole_table("plant, open loop", "plant", plant))
     return "".join(out)
+
+
+def warnings_html(found: list[RunWarning]) -> str:
+    """The warnings of the run shown, one line each (``data-kind`` names the check)."""
+    items = "".join(f'<li data-kind="{w.kind}" data-signal="{w.signal}">{html.escape(w.text)}'
+                    "</li>" for w in found)  # fmt: skip
+    return f"<b>Check this run:</b><ul style='margin:2px 0'>{items}</ul>"
