@@ -510,7 +510,7 @@ def test_a_run_folder_can_be_overwritten_but_never_one_with_foreign_files(tmp_pa
     assert (out / "notes.txt").read_text() == "mine" and (out / "trajectory.csv").exists()
 
 
-def test_run_tells_a_real_time_predictive_stage_to_set_its_plan_latency(tmp_path):
+def test_run_tells_a_real_time_predictive_stage_to_set_its_plan_latency():
     # configs/cascade-robust.toml has the stage on with plan_latency = 0: a real-time run
     # is told to set it; a lock-step one (--rig sim is one) has nothing to be told
     from twinrotor.rig.cli import predictive_note
@@ -522,6 +522,10 @@ def test_run_tells_a_real_time_predictive_stage_to_set_its_plan_latency(tmp_path
         **cfg.to_dict()["controller"], "predictive": {
             **cfg.to_dict()["controller"]["predictive"], "plan_latency": 0.04}}})
     assert predictive_note(later, lockstep=False) is None
+
+
+@pytest.mark.slow  # a fresh process compiles cascade-robust's rig kernel: about 75 s
+def test_a_lockstep_run_of_the_predictive_stage_is_told_nothing(tmp_path):
     command = _cli("run", "--rig", "sim", "--config",
                    str(ROOT / "configs" / "cascade-robust.toml"), "--duration", "0.05",
                    "--out", str(tmp_path / "run"))

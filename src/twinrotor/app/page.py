@@ -8,8 +8,8 @@ the window's corner, with the expected time once the last run's speed says it is
 than :data:`PROGRESS_AFTER`): the sign is sent to the browser, then the run starts in a
 worker thread shared by the server's sessions (:data:`RUNS`; the compiled loop releases
 the GIL, so one session's run does not wait for another's), its result comes back to the
-session in a next-tick callback, and the sign goes when the newest run has ended. Below
-the plots' source, a run that ends can still be bad: its warnings (``run_checks``:
+session in a next-tick callback, and the sign goes when the newest run has ended. A run
+that ends can still be bad: its warnings (``run_checks``:
 saturation, a limit cycle, an unstable linearized loop) show above the plots and in the
 titles of the plots concerned. A run that fails (a diverging state,
 a controller error, a config the library refuses) leaves the last good run on screen and

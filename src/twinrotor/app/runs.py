@@ -198,7 +198,7 @@ def closed_loop_at(run: AppRun, psi: float, phi: float) -> ClosedLoopPoles | str
         try:
             run.closed_loop[point] = closed_loop_poles(cfg.controller, psi, phi, cfg.params,
                                                        cfg.dt, cfg.substeps)  # fmt: skip
-        except ValueError as exc:  # TrimError is a ValueError
+        except (ValueError, RuntimeError) as exc:  # TrimError, a saturated point, a law's stop
             run.closed_loop[point] = str(exc)
     return run.closed_loop[point]
 

@@ -8,6 +8,7 @@ time. Pinned runs live in sources ``pin0`` ... (up to :data:`MAX_PINS`), drawn d
 from __future__ import annotations
 
 import html
+from collections.abc import Sequence
 
 import numpy as np
 from bokeh.models import BoxAnnotation, ColumnDataSource, Range1d, Span
@@ -82,12 +83,12 @@ class TimePlots:
             fig.xaxis.axis_label = "t [s]" if title.startswith("rotor") else None
             self.figures.append(fig)
 
-    def show(self, run: AppRun, found: list[RunWarning] = ()) -> None:
+    def show(self, run: AppRun, found: Sequence[RunWarning] = ()) -> None:
         self.source.data = {k: np.asarray(v) for k, v in run.curves.items()}
         self.x_range.start, self.x_range.end = 0.0, run.result.config.duration
         self.mark(found)
 
-    def mark(self, found: list[RunWarning]) -> None:
+    def mark(self, found: Sequence[RunWarning]) -> None:
         """Each plot's title, with a warning about its signals appended."""
         for fig, title in zip(self.figures, self.titles, strict=True):
             notes = [w.text for w in found if w.kind != "unstable"
