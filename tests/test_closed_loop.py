@@ -114,3 +114,5 @@ def test_bad_points_and_periods_are_refused_by_name():
         closed_loop_poles(CascadeController(), PSI, PHI, None, DT, substeps=0)
     with pytest.raises(ValueError, match="stop"):
         closed_loop_poles(CascadeController(), 3.0, PHI, None, DT)
+    with pytest.raises(TypeError, match="ControllerDesign"):
+        closed_loop_poles(lambda t, x: (0.0, 0.0), PSI, PHI, None, DT)

@@ -112,7 +112,7 @@ class _Loop:
         return self._run(k, x, cstate, 0)
 
     def step(self, k: int, z: np.ndarray) -> np.ndarray:
-        z = z.copy()
+        """One period from z = (x, cstate): the new z (z itself is left as it is)."""
         x, cstate = z[:6].copy(), z[6:].copy()
         self._run(k, x, cstate, self.substeps)
         return np.concatenate([x, cstate])
@@ -132,18 +132,22 @@ def closed_loop_jacobian(
     dt: float = 1e-3,
     substeps: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, OperatingPoint]:
-    """(J, slots, point): the Jacobian of one period of the loop in (x, the kept slots).
+    """(J, slots, point): the Jacobian of one period of the loop in (x, the kept slots),
+    ``plant`` by default the design's own model.
 
     ``slots`` are the indices of ``cstate`` kept (the others are inert, see the module
     docstring); ``point`` is the plant's trim at (psi, phi). Raises ValueError (TrimError)
     when the point cannot be trimmed, or when the controller's voltage is saturated there.
     """
-    if not (np.isfinite(dt) and dt > 0):
+    if not isinstance(design, ControllerDesign):
+        raise TypeError(f"design must be a compiled controller design (a ControllerDesign of "
+                        f"twinrotor.control.designs), got {type(design).__name__}")
+    if not (isinstance(dt, int | float) and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
     design = _linearizable(design)
-    plant_vec = as_parameter_vector(plant)
+    plant_vec = as_parameter_vector(design.params if plant is None else plant)
     point = trim(psi, phi, plant_vec)
     p = smooth_parameters(plant_vec)
     ref = np.array([psi, phi, 0.0, 0.0, 0.0, 0.0])
@@ -189,8 +193,6 @@ def closed_loop_poles(
 ) -> ClosedLoopPoles:
     """Closed-loop poles of ``design`` on ``plant`` (default: the design's own model) at
     the trim holding (psi, phi), sampled every ``dt`` s. See the module docstring."""
-    if plant is None:
-        plant = design.params
     J, _, point = closed_loop_jacobian(design, psi, phi, plant, dt, substeps)
     z = np.linalg.eigvals(J)
     live = np.abs(z) > _DEADBEAT
