@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -765,6 +766,30 @@ def test_a_controller_switch_shows_the_busy_sign_until_its_run_is_drawn(browser,
         ctx.close()
 
 
+def test_an_exercise_link_locks_its_fields_and_keeps_them_locked():
+    """``lock=`` in the address greys out those fields (slider and box), the controller
+    select and the reset of a locked gain; the lock survives the address, a typo is
+    dropped, and the other fields stay free."""
+    pytest.importorskip("panel")
+    from twinrotor.app.controls import Controls
+
+    query = {"controller": "cascade", "kp_m": "20,2.205",
+             "lock": "kp_m,controller,duration,no_such_field"}  # fmt: skip
+    c = Controls(lambda: None, initial=query)
+    assert all(w.slider.disabled and w.text.disabled for w in c.gain_fields["kp_m"])
+    assert c.kind.disabled and c.duration.text.disabled and c.reset.disabled
+    assert not any(w.text.disabled for w in c.gain_fields["kp_e"])
+    assert not c.reference.disabled and not c.seed.text.disabled
+    assert c.settings().gains["kp_m"] == [20.0, 2.205]
+    state = c.url_state()
+    assert state["lock"] == "controller,duration,kp_m"
+    again = Controls(lambda: None, initial=state)
+    assert again.url_state() == state and again.settings() == c.settings()
+    assert all(w.text.disabled for w in again.gain_fields["kp_m"])
+    free = Controls(lambda: None, initial={"controller": "cascade"})
+    assert "lock" not in free.url_state() and not free.kind.disabled
+
+
 def test_the_controls_come_back_from_their_query():
     """url_state() read back by a new set of controls gives the same settings, for a
     staged design with a flag, a reference kind and the selects; a bad value is refused."""
@@ -913,3 +938,21 @@ def test_the_closed_loop_poles_move_with_a_gain_and_a_saturated_run_is_warned(pa
         field.fill(value)
         field.press("Enter")
     banner.wait_for(state="hidden", timeout=60_000)
+
+
+@pytest.mark.slow
+def test_an_exercise_link_opens_with_its_fields_greyed_out(browser, server):
+    ctx, pg = _open(browser, server + "?controller=cascade&kp_m=20,2.205&lock=controller,kp_m",
+                    1280, 720)  # fmt: skip
+    try:
+        assert pg.locator(".text-kp_m-0 input").input_value() == "20"
+        assert pg.locator(".text-kp_m-0 input").is_disabled()
+        assert pg.locator(".select-controller select").is_disabled()
+        assert not pg.locator(".text-kp_e-0 input").is_disabled()
+        _drag(pg, ".slider-kp_e-0", 30)  # a free gain runs, and the lock stays in the address
+        deadline = time.monotonic() + 30
+        while "kp_e=" not in pg.url and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert "lock=controller,kp_m" in urllib.parse.unquote(pg.url), pg.url
+    finally:
+        ctx.close()

@@ -175,6 +175,8 @@ class Controls:
         shown that it is busy; by default at once. ``initial`` is a page address's query
         (:meth:`url_state`): the controls start with its values."""
         initial = dict(initial or {})
+        # an exercise's fixed fields: query names (``lock=kp_m,controller``), greyed out
+        self.locked = {name for name in initial.get("lock", "").split(",") if name}
         self._on_change = on_change
         self._defer = defer or (lambda fn: fn())
         kinds = feedback_controllers()
@@ -245,6 +247,8 @@ class Controls:
         self._rebuild_reference()
         self._apply(initial)
         self._show_estimator_fields()
+        self.locked &= {*self._LOCKABLE_SELECTS, *self._named()}  # a typo locks nothing
+        self._apply_locks()
         self._quiet = False
 
     def _changed(self) -> None:
@@ -292,6 +296,7 @@ class Controls:
                          css_classes=[f"stage-{stage}"])
                  for stage, widgets in groups.items()]  # fmt: skip
         self.gains_box.objects = rows
+        self._apply_locks()
         self._changed()
 
     def clear_messages(self) -> None:
@@ -347,6 +352,7 @@ class Controls:
             for key, label, v, lo, hi, unit in self._REFERENCE_FIELDS[self.reference.value]
         }  # fmt: skip
         self.reference_box.objects = [f.panel for f in self.reference_fields.values()]
+        self._apply_locks()
         self._changed()
 
     def reference_args(self) -> dict[str, object]:
@@ -396,7 +402,28 @@ class Controls:
             defaults = self._flag_defaults.get(key) or [w.default for w in widgets]
             if now != [_text(v) for v in defaults]:
                 state[key] = ",".join(now)
+        if self.locked:
+            state["lock"] = ",".join(sorted(self.locked))
         return state
+
+    _LOCKABLE_SELECTS = ("controller", "reference", "dt", "encoder", "estimator")
+
+    def _apply_locks(self) -> None:
+        """Grey out the locked fields (``lock`` of the query): a lecturer's exercise link
+        fixes them, the student changes the rest."""
+        selects = {"controller": self.kind, "reference": self.reference, "dt": self.dt,
+                   "encoder": self.encoder, "estimator": self.estimator}  # fmt: skip
+        for name, select in selects.items():
+            select.disabled = name in self.locked
+        for key, widgets in self._named().items():
+            for w in widgets:
+                if isinstance(w, NumberField):
+                    w.slider.disabled = w.text.disabled = key in self.locked
+                else:
+                    w.disabled = key in self.locked
+        # the reset would put locked gains back to the paper's
+        self.reset.disabled = "controller" in self.locked or any(
+            key in self.locked for key in self.gain_fields)
 
     def _apply(self, query: Mapping[str, str]) -> None:
         """Set the controls from a query (:meth:`url_state`); a number goes through its
