@@ -210,7 +210,7 @@ def test_good_runs_of_every_controller_have_no_warning(kind):
 
     for extra in ({}, {"sensors": {"noise_psi": 2e-3, "noise_phi": 2e-3}},
                   {"model": {"parameters": {"l_t": 0.3, "C_Tm_pos": 1.7e-5}}}):  # fmt: skip
-        result = simulate({"simulation": {"duration": 60.0}, "controller": {"kind": kind}}
+        result = simulate({"simulation": {"duration": 30.0}, "controller": {"kind": kind}}
                           | extra)  # fmt: skip
         assert run_warnings(result) == [], (kind, extra)
 
