@@ -3,10 +3,17 @@
 The drawing is the Gymnasium env's (``twinrotor.gym.render.rig_geometry``), here with
 Bokeh glyphs. One frame every ``runs.FRAME_DT`` s of simulated time; the player's frame
 moves the time cursor of the plots too (``on_frame``).
+
+The player's clock ticks in the browser, one frame per tick; when the browser cannot draw
+that fast (five plots with software rendering), it falls behind. So playback is held to
+the wall clock: from the frame and the time at which play started, each drawn frame
+checks where the animation should be at the speed chosen and jumps there when it lags by
+more than a frame (frames are skipped, the time shown stays true).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -79,7 +86,27 @@ class RigAnimation:
         self.readout = pn.pane.HTML("", css_classes=["rig-readout"], width=540,
                                     styles={"font-family": "monospace", "font-size": "12px"})
         self.player.param.watch(lambda _: self._soon(self.draw_current), "value")
+        self._anchor: tuple[float, int, int] | None = None  # (wall time, frame, direction)
+        self.player.param.watch(lambda _: self._reanchor(), "direction")
+        self.speed.param.watch(lambda _: self._reanchor(), "value")
 
+    def _reanchor(self) -> None:
+        """Play, reverse, pause or a new speed: the wall clock starts again from here."""
+        d = self.player.direction
+        self._anchor = None if d == 0 else (time.monotonic(), self.player.value, d)
+
+    def _catch_up(self) -> None:
+        """While playing, jump to the frame the wall clock says (if more than one ahead)."""
+        if self._anchor is None or self.player.direction == 0 or self.run is None:
+            return
+        t0, k0, d = self._anchor
+        if d != self.player.direction:
+            self._reanchor()
+            return
+        due = k0 + d * int(self.speed.value * (time.monotonic() - t0) / FRAME_DT)
+        due = min(max(due, 0), self.player.end)
+        if d * (due - self.player.value) > 1:
+            self.player.value = due  # the watcher draws it
     def show(self, run: AppRun) -> None:
         """A new run: keep the frame's time if the run is long enough, else the last frame."""
         t_old = self.time()
@@ -88,6 +115,7 @@ class RigAnimation:
         frame = min(round(t_old / FRAME_DT), n - 1)
         self.player.end = n - 1
         self.player.value = frame
+        self._reanchor()
         self.draw_current()
 
     def time(self) -> float:
@@ -114,6 +142,7 @@ class RigAnimation:
             f"ω = ({f['omega_m']:+.0f}, {f['omega_t']:+.0f}) rad/s</span>"
         )
         self._on_frame(k)
+        self._catch_up()
 
     def panel(self) -> pn.Column:
         return pn.Column(
