@@ -86,27 +86,26 @@ class RigAnimation:
         self.readout = pn.pane.HTML("", css_classes=["rig-readout"], width=540,
                                     styles={"font-family": "monospace", "font-size": "12px"})
         self.player.param.watch(lambda _: self._soon(self.draw_current), "value")
-        self._anchor: tuple[float, int, int] | None = None  # (wall time, frame, direction)
+        self._anchor: tuple[float, int] | None = None  # (wall time, frame) of the start
         self.player.param.watch(lambda _: self._reanchor(), "direction")
         self.speed.param.watch(lambda _: self._reanchor(), "value")
 
     def _reanchor(self) -> None:
         """Play, reverse, pause or a new speed: the wall clock starts again from here."""
-        d = self.player.direction
-        self._anchor = None if d == 0 else (time.monotonic(), self.player.value, d)
+        playing = self.player.direction != 0
+        self._anchor = (time.monotonic(), self.player.value) if playing else None
 
     def _catch_up(self) -> None:
         """While playing, jump to the frame the wall clock says (if more than one ahead)."""
-        if self._anchor is None or self.player.direction == 0 or self.run is None:
+        d = self.player.direction
+        if self._anchor is None or d == 0 or self.run is None:
             return
-        t0, k0, d = self._anchor
-        if d != self.player.direction:
-            self._reanchor()
-            return
+        t0, k0 = self._anchor
         due = k0 + d * int(self.speed.value * (time.monotonic() - t0) / FRAME_DT)
         due = min(max(due, 0), self.player.end)
         if d * (due - self.player.value) > 1:
             self.player.value = due  # the watcher draws it
+
     def show(self, run: AppRun) -> None:
         """A new run: keep the frame's time if the run is long enough, else the last frame."""
         t_old = self.time()

@@ -60,7 +60,7 @@ def run_warnings(result: Result) -> list[RunWarning]:
     late = t >= t[0] + 0.5 * (t[-1] - t[0])
     for axis, symbol in (("psi", "ψ"), ("phi", "φ")):
         e = (result[axis + "_ref"] - result[axis])[mask][late]
-        swing = float(np.ptp(e)) if len(e) else 0.0
+        swing = float(np.ptp(e))  # MIN_SETTLED leaves at least 5 samples here
         centred = np.sign(e - e.mean())
         crossings = int(np.count_nonzero(centred[1:] * centred[:-1] < 0))
         if swing > CYCLE_BANDS * band and crossings >= CYCLE_CROSSINGS:

@@ -91,8 +91,8 @@ class TimePlots:
     def mark(self, found: Sequence[RunWarning]) -> None:
         """Each plot's title, with a warning about its signals appended."""
         for fig, title in zip(self.figures, self.titles, strict=True):
-            notes = [w.text for w in found if w.kind != "unstable"
-                     and any(w.signal in (col, "e_" + col) for col in self.columns[title])]
+            notes = [w.text for w in found
+                     if any(w.signal in (col, "e_" + col) for col in self.columns[title])]
             fig.title.text = title + "".join(f"   ⚠ {n}" for n in notes)
             fig.title.text_color = "#b35900" if notes else "#444444"
 
