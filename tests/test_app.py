@@ -976,3 +976,35 @@ def test_the_animation_plays_at_the_rate_its_label_says(page):
     print(f"played {shown1 - shown0:.2f} s of simulated time in {wall1 - wall0:.2f} s: "
           f"{rate:.3f}x")
     assert rate == pytest.approx(1.0, abs=0.05)
+
+
+@pytest.mark.slow
+def test_a_measured_log_uploaded_in_the_page_lies_over_the_plots(page, tmp_path):
+    """A ``twinrotor run`` log (the in-process plant, 4096-count encoders, the Kalman
+    filter) uploaded: its curves come into the plots and a column into the metrics."""
+    from twinrotor.app.measured import read_measured
+    from twinrotor.rig import SimRig
+    from twinrotor.rig.runner import run
+    from twinrotor.rig.settings import rig_settings
+
+    cfg = from_dict({"simulation": {"duration": 60.0, "dt": 0.01, "substeps": 10},
+                     "sensors": {"resolution_psi": 2 * math.pi / 4096,
+                                 "resolution_phi": 2 * math.pi / 4096},
+                     "estimator": {"kind": "kalman"},
+                     "model": {"parameters": {"l_t": 0.27}}})  # fmt: skip
+    run(SimRig(cfg), cfg, rig_settings({}, cfg.params), tmp_path / "rig-run")
+    log = tmp_path / "rig-run" / "trajectory.csv"
+    page.locator(".measured-upload input[type=file]").set_input_files(str(log))
+    expected = float(np.sum(read_measured(log).curves["psi"]))
+    page.wait_for_function(f"() => Math.abs({_SUM.format('measured', 'psi')} - {expected!r})"
+                           " < 1e-9", timeout=30_000)  # fmt: skip
+    status = page.locator(".measured-status span[data-rows]")
+    assert "6001 rows" in status.inner_text()
+    head = page.locator("table.metrics th.measured")
+    head.wait_for(timeout=15_000)
+    measured_rms = float(page.locator("tr[data-metric=e_psi_rms] td[data-value]").nth(1)
+                         .get_attribute("data-value"))  # fmt: skip
+    assert measured_rms == pytest.approx(read_measured(log).metrics["e_psi_rms"], rel=1e-12)
+    page.screenshot(path=IMAGES / "app-measured.png", full_page=True)
+    page.locator(".measured-remove button").click()
+    head.wait_for(state="detached", timeout=15_000)

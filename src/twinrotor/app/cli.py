@@ -19,6 +19,10 @@ def add_parser(sub) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1, this machine only)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    p.add_argument("--log", metavar="PATH",
+                   help="a measured log to lay over the plots of every page: a `twinrotor run` "
+                   "folder, or a CSV/Parquet with t and some of psi, phi, psi_ref, phi_ref, "
+                   "u_m, u_t, omega_m, omega_t")
     p.set_defaults(handler=_app)
 
 
@@ -38,7 +42,13 @@ def _app(args: argparse.Namespace) -> int:
               "anyone who can reach the port can run simulations on it", file=sys.stderr)
     from twinrotor.app import serve
 
+    log = None
+    if args.log is not None:
+        from twinrotor.app.measured import read_measured
+
+        log = read_measured(args.log)  # a log it cannot read stops here, in one line
+        print(f"twinrotor app: laying {log.name} over the plots ({log.rows} rows)", flush=True)
     print(f"twinrotor app: serving at http://{args.host}:{args.port}/ (Ctrl-C stops it)",
           flush=True)  # fmt: skip
-    serve(port=args.port, host=args.host, open_browser=not args.no_browser)
+    serve(port=args.port, host=args.host, open_browser=not args.no_browser, log=log)
     return 0

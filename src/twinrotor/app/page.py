@@ -16,15 +16,21 @@ a controller error, a config the library refuses) leaves the last good run on sc
 shows the simulator's message above the plots, naming the controller of the run shown;
 a label above the rig always names it (it changes only when a run succeeds). A successful
 run also clears the message of a value refused before it.
+
+A measured log (``measured``: a ``twinrotor run`` folder or a CSV, given to
+``twinrotor app --log`` or uploaded in the page) is laid over the plots and gets a column
+in the metrics table; it stays while the runs change.
 """
 
 from __future__ import annotations
 
+import html
 import os
 import time
 import urllib.parse
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
 
 import panel as pn
 
@@ -33,6 +39,7 @@ from twinrotor.app import runs
 from twinrotor.app.animation import RigAnimation
 from twinrotor.app.controls import Controls
 from twinrotor.app.export import Export
+from twinrotor.app.measured import MeasuredLog, read_measured
 from twinrotor.app.run_checks import loop_warning
 from twinrotor.app.views import MAX_PINS, TimePlots, metrics_html, poles_html, warnings_html
 
@@ -63,9 +70,10 @@ p.note {font-size: 11px; color: #555;}
 class TuningApp:
     """One browser session of ``twinrotor app``."""
 
-    def __init__(self) -> None:
+    def __init__(self, measured: MeasuredLog | None = None) -> None:
         self.nominal = Parameters()
         self.current: runs.AppRun | None = None
+        self.measured = measured
         self.pins: list[tuple[str, runs.AppRun]] = []
         self._seconds_per_sim_second = 0.002
         self.status = pn.pane.Alert("", alert_type="danger", visible=False,
@@ -92,6 +100,14 @@ class TuningApp:
         self.pin_button.on_click(lambda _: self.pin())
         self.clear_button = pn.widgets.Button(label="Clear pins", color="light")
         self.clear_button.on_click(lambda _: self.clear_pins())
+        self.upload = pn.widgets.FileInput(accept=".csv,.parquet", multiple=False,
+                                           css_classes=["measured-upload"])  # fmt: skip
+        self.upload.param.watch(lambda e: self._soon(self._load_upload), "value")
+        self.drop_log = pn.widgets.Button(label="Remove the log", color="light",
+                                          css_classes=["measured-remove"])  # fmt: skip
+        self.drop_log.on_click(lambda _: self.show_measured(None))
+        self.log_status = pn.pane.HTML("", css_classes=["measured-status"],
+                                       styles={"font-size": "12px"})  # fmt: skip
         self._doc = pn.state.curdoc
         self._pending: set[str] = set()
         self.plots = TimePlots(self.nominal.u_max)
@@ -101,6 +117,7 @@ class TuningApp:
                                  lambda fn: self._busy_then(fn, REBUILD_AFTER_MS),
                                  initial=self._query())  # fmt: skip
         self._last_pole_point: tuple[float, float] | None = None
+        self.show_measured(measured)
         self._do_run()
 
     def _in_server(self) -> bool:
@@ -213,7 +230,7 @@ class TuningApp:
         self.plots.show(run, run.warnings)
         self.rig.show(run)
         self.export.show(run)
-        self.metrics.object = metrics_html(run, self.pins)
+        self.metrics.object = metrics_html(run, self.pins, self.measured)
         self._loop_warning = None  # until the poles of this run are known
         self._show_warnings()
         self._last_pole_point = None
@@ -300,7 +317,46 @@ class TuningApp:
     def _show_pins(self) -> None:
         for slot in range(MAX_PINS):
             self.plots.pin(slot, self.pins[slot][1] if slot < len(self.pins) else None)
-        self.metrics.object = metrics_html(self.current, self.pins)
+        self.metrics.object = metrics_html(self.current, self.pins, self.measured)
+
+    # -- a measured log -------------------------------------------------------------------
+    def show_measured(self, log: MeasuredLog | None) -> None:
+        """Lay ``log`` over the plots and into the metrics (None: take it away)."""
+        self.measured = log
+        self.plots.show_measured(log)
+        self.drop_log.visible = log is not None
+        if log is None:
+            self.log_status.object = ("<span>none: upload a <code>trajectory.csv</code> from "
+                                      "<code>twinrotor run</code> or any CSV with t, psi, phi, "
+                                      "…</span>")  # fmt: skip
+        else:
+            shown = ", ".join(log.signals)
+            note = "" if log.metrics else " (no metrics: it lacks a reference or a voltage)"
+            self.log_status.object = (
+                f"<span data-rows='{log.rows}'><b>{html.escape(Path(log.name).name)}</b>: "
+                f"{log.rows} rows, 0–{log.duration:g} s; {html.escape(shown)}{note}</span>")
+        if self.current is not None:
+            self.metrics.object = metrics_html(self.current, self.pins, log)
+
+    def _load_upload(self) -> None:
+        content, name = self.upload.value, self.upload.filename or "uploaded log"
+        if not content:
+            return
+        settings = {} if self.current is None else self._metric_settings(self.current)
+        try:
+            log = read_measured(content, name, **settings)
+        except ValueError as exc:
+            kept = "" if self.measured is None else " (the log shown is unchanged)"
+            self.log_status.object = (f"<span class='measured-error'>{html.escape(str(exc))}"
+                                      f"{kept}</span>")  # fmt: skip
+            return
+        self.show_measured(log)
+
+    @staticmethod
+    def _metric_settings(run: runs.AppRun) -> dict[str, float]:
+        cfg = run.result.config
+        return {"settle_time": cfg.options.settle_time, "band": cfg.options.band,
+                "u_max": cfg.params.u_max}
 
     # -- layout -------------------------------------------------------------------------
     def _top_row(self) -> pn.Row:
@@ -327,6 +383,7 @@ class TuningApp:
             self.warnings,
             *[pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in self.plots.figures],
             self.timing,
+            pn.Column("### Measured log", pn.Row(self.upload, self.drop_log), self.log_status),
             self.export.panel(),
             sizing_mode="stretch_width",
         )

@@ -2,7 +2,8 @@
 
 The five plots share one ColumnDataSource (``name="curves"``) holding the decimated
 curves of the current run, and one x range; a vertical line follows the animation's
-time. Pinned runs live in sources ``pin0`` ... (up to :data:`MAX_PINS`), drawn dashed.
+time. Pinned runs live in sources ``pin0`` ... (up to :data:`MAX_PINS`), drawn dashed; a
+measured log (``measured``) in the source ``measured``, drawn in its own colours.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from bokeh.models import BoxAnnotation, ColumnDataSource, Range1d, Span
 from bokeh.plotting import figure
 
+from twinrotor.app.measured import MEASURED, MeasuredLog
 from twinrotor.app.run_checks import RunWarning
 from twinrotor.app.runs import CURVES, METRIC_ROWS, AppRun
 from twinrotor.closed_loop import ClosedLoopPoles
@@ -24,6 +26,8 @@ MAX_PINS = 5
 PIN_COLORS = ("#7f7f7f", "#9467bd", "#8c564b", "#e377c2", "#bcbd22")
 PINNED = ("psi", "phi", "e_psi", "e_phi")
 BLUE, RED = "#1f77b4", "#d62728"
+#: the measured log's colour for each colour of the run's lines
+MEASURED_COLORS = {BLUE: "#2ca02c", RED: "#17becf"}
 
 
 def _empty(names) -> dict[str, list]:
@@ -39,6 +43,8 @@ class TimePlots:
     def __init__(self, u_max: float) -> None:
         self.source = ColumnDataSource(_empty(CURVES), name="curves")
         self.pins = [ColumnDataSource(_empty(PINNED), name=f"pin{i}") for i in range(MAX_PINS)]
+        self.measured = ColumnDataSource(_empty(MEASURED), name="measured")
+        self.measured_lines: list = []  # its renderers and legend items, shown with a log
         self.x_range = Range1d(0.0, 60.0)
         self.cursors: list[Span] = []
         spec = (
@@ -65,6 +71,12 @@ class TimePlots:
                     for i, pin in enumerate(self.pins):
                         fig.line(f"t_{col}", col, source=pin, color=PIN_COLORS[i],
                                  line_dash="dotdash", line_width=1.2)
+                if col in MEASURED:
+                    line = fig.line(f"t_{col}", col, source=self.measured, line_width=1.5,
+                                    color=MEASURED_COLORS[color], legend_label=f"{label} measured",
+                                    visible=False)  # fmt: skip
+                    self.measured_lines += [line, *[item for item in fig.legend.items
+                                                    if line in item.renderers]]
             if title.startswith("voltages"):
                 fig.add_layout(BoxAnnotation(bottom=-u_max, top=u_max, fill_color="green",
                                              fill_alpha=0.07))  # fmt: skip
@@ -82,6 +94,7 @@ class TimePlots:
             fig.legend.background_fill_alpha = 0.6
             fig.xaxis.axis_label = "t [s]" if title.startswith("rotor") else None
             self.figures.append(fig)
+        self.show_measured(None)
 
     def show(self, run: AppRun, found: Sequence[RunWarning] = ()) -> None:
         self.source.data = {k: np.asarray(v) for k, v in run.curves.items()}
@@ -103,6 +116,21 @@ class TimePlots:
         self.pins[slot].data = {k: v for k, v in run.curves.items()
                                 if k in PINNED or k[2:] in PINNED}  # fmt: skip
 
+    def show_measured(self, log: MeasuredLog | None) -> None:
+        """Lay ``log`` over the plots (None: take it away). A signal it lacks stays empty."""
+        for shown in self.measured_lines:
+            shown.visible = log is not None
+        if log is None:
+            self.measured.data = _empty(MEASURED)
+            return
+        n = len(next(iter(log.curves.values())))
+        nothing = np.full(n, np.nan)
+        data = {}
+        for name in MEASURED:
+            data[name] = log.curves.get(name, nothing)
+            data["t_" + name] = log.curves.get("t_" + name, nothing)
+        self.measured.data = data
+
     def cursor(self, t: float) -> None:
         for span in self.cursors:
             span.location = t
@@ -113,20 +141,22 @@ def _cell(value: float, scale: float) -> str:
     return f'<td data-value="{value!r}">{shown}</td>'
 
 
-def metrics_html(run: AppRun | None, pins: list[tuple[str, AppRun]]) -> str:
-    """The metrics table: this run, then the pinned runs; raw values in ``data-value``."""
+def metrics_html(run: AppRun | None, pins: list[tuple[str, AppRun]],
+                 measured: MeasuredLog | None = None) -> str:  # fmt: skip
+    """The metrics table: this run, the measured log (when it holds what they need), then
+    the pinned runs; raw values in ``data-value``."""
     if run is None:
         return "<p>no run yet</p>"
     settle = run.result.config.options.settle_time
-    head = "".join(
+    logged = measured.metrics if measured is not None else None
+    head = ('<th class="measured" style="color:#2ca02c">measured</th>' if logged else "") + "".join(
         f'<th style="color:{PIN_COLORS[i]}">{html.escape(label)}</th>'
         for i, (label, _) in enumerate(pins)
     )
     rows = []
     for key, label, unit, scale in METRIC_ROWS:
-        cells = _cell(run.metrics[key], scale) + "".join(
-            _cell(p.metrics[key], scale) for _, p in pins
-        )
+        cells = _cell(run.metrics[key], scale) + (_cell(logged[key], scale) if logged else "")
+        cells += "".join(_cell(p.metrics[key], scale) for _, p in pins)
         rows.append(f'<tr data-metric="{key}"><th>{html.escape(label)}</th>'
                     f"<td>{html.escape(unit)}</td>{cells}</tr>")  # fmt: skip
     return (
