@@ -90,7 +90,7 @@ def test_a_bad_log_is_one_line_naming_it(content, message):
 
 
 def test_a_folder_without_a_log_and_a_missing_path_are_named(tmp_path):
-    with pytest.raises(ValueError, match="holds no trajectory.csv"):
+    with pytest.raises(ValueError, match=r"holds no trajectory\.csv"):
         read_measured(tmp_path)
     with pytest.raises(ValueError, match="not found"):
         read_measured(tmp_path / "nothing.csv")
