@@ -4,6 +4,7 @@ simulation with that latency, where the plan is computed in place."""
 
 from __future__ import annotations
 
+import time
 from concurrent.futures import Future
 
 import numpy as np
@@ -81,9 +82,18 @@ def test_the_plans_computed_beside_the_loop_are_the_simulations(tmp_path, fake_t
     assert np.max(np.abs(at_once["u_m"] - sim["u_m"])) > 1e-3
 
 
-def test_a_real_worker_never_holds_the_loop(tmp_path, fake_time):
-    """The worker is a real thread (about 10 ms a plan here); the loop, on a clock where a
-    period costs nothing, goes on and adopts each plan when it has arrived, late: counted."""
+def test_a_real_worker_never_holds_the_loop(tmp_path, fake_time, monkeypatch):
+    """The worker is a real thread, made to take at least 50 ms of wall time a plan (a plan
+    alone takes about 10 ms, and a busy machine can let the worker finish one while the
+    loop waits for the CPU); the loop, on a clock where a period costs nothing, goes on
+    and adopts each plan when it has arrived, late: counted."""
+    compute = planner.Planner._compute
+
+    def slow_compute(self, state):
+        time.sleep(0.05)
+        return compute(self, state)
+
+    monkeypatch.setattr(planner.Planner, "_compute", slow_compute)
     report, log = _rig_run(config(0.001, duration=8.5), tmp_path)
     pred = report["predictive"]
     assert report["reason"] == "completed" and pred["plans"] >= 1
