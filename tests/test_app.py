@@ -101,7 +101,10 @@ def test_each_plotted_curve_is_its_legends_signal_of_the_run(app_run):
     """What the time plots draw (the figures' line glyphs on the shared source), sample by
     sample, against the run's record: ψ, φ and their references, the errors q* − q of the
     errors plot's title, the voltages and the rotor speeds. Two plant errors and noise
-    make every curve differ from the others."""
+    make every curve differ from the others. The measured log's lines ("ψ measured", …),
+    with the run's own trajectory CSV as the log, draw the same signals from their source."""
+    from twinrotor.app.measured import read_measured
+    from twinrotor.app.runs import trajectory_csv
     from twinrotor.app.views import TimePlots
 
     res = app_run.result
@@ -112,19 +115,24 @@ def test_each_plotted_curve_is_its_legends_signal_of_the_run(app_run):
     }
     plots = TimePlots(u_max=2.5)
     plots.show(app_run)
-    data = plots.source.data
+    plots.show_measured(read_measured(trajectory_csv(res), "trajectory.csv"))
     seen = set()
     for fig in plots.figures:
         for item in fig.legend[0].items:
             label = item.label["value"]
             [renderer] = item.renderers
             glyph = renderer.glyph
+            data = renderer.data_source.data
+            signal = label.removesuffix(" measured")
+            assert (renderer.data_source is plots.measured) == (signal != label), label
             t, y = np.asarray(data[glyph.x]), np.asarray(data[glyph.y])
             idx = np.searchsorted(res.t, t)
-            np.testing.assert_array_equal(res.t[idx], t)
-            np.testing.assert_array_equal(y, expected[label][idx], err_msg=label)
+            np.testing.assert_allclose(res.t[idx], t, rtol=1e-15, atol=0)
+            np.testing.assert_allclose(y, expected[signal][idx], rtol=1e-15, atol=1e-15,
+                                       err_msg=label)  # fmt: skip
             seen.add(label)
-    assert seen == set(expected)
+    measured = {"ψ", "φ", "e_ψ", "e_φ", "u_m", "u_t", "ω_m", "ω_t"}
+    assert seen == set(expected) | {f"{s} measured" for s in measured}
     assert np.ptp(expected["e_φ"]) > 0.1 and np.ptp(expected["e_ψ"]) > 0.1
 
 
@@ -269,6 +277,34 @@ def test_the_closed_loop_poles_follow_the_gains(short_app):
     assert _closed_loop_rows(short_app) == before
 
 
+def test_the_root_locus_is_of_the_gain_last_moved(short_app):
+    """The pole map's locus: the gain moved last (a single component), 13 linearizations
+    whose entry at 1x is the closed-loop table's poles; a reset of several keeps it."""
+    from twinrotor.app.runs import locus_gain
+    from twinrotor.closed_loop import LOCUS_FACTORS
+
+    short_app.controls.kind.value = "cascade"
+    short_app.controls.gain_fields["kp_m"][1].text.value = "3"
+    try:
+        assert short_app._locus_gain == ("kp_m", 1)
+        assert "K_P^m yaw" in short_app.pole_map.figure.title.text
+        data = short_app.pole_map.locus.data
+        assert sorted(set(data["f"])) == sorted(LOCUS_FACTORS)
+        at_one = np.sort_complex(data["x"][data["f"] == 1.0] + 1j * data["y"][data["f"] == 1.0])
+        now = short_app.pole_map.now.data
+        np.testing.assert_allclose(at_one, np.sort_complex(now["x"] + 1j * now["y"]),
+                                   atol=1e-9)  # fmt: skip
+    finally:
+        short_app.controls.gain_fields["kp_m"][1].text.value = "2.205"
+    a = Settings(gains={"kp_e": [10.5, 6.2], "kp_m": [13.2, 2.205], "feedforward": True})
+    b = Settings(gains={"kp_e": [10.5, 7.0], "kp_m": [13.2, 2.205], "feedforward": True})
+    c = Settings(gains={"kp_e": [1.0, 7.0], "kp_m": [1.0, 2.205], "feedforward": True})
+    assert locus_gain(b, a, None) == ("kp_e", 1)
+    assert locus_gain(c, b, ("kp_m", 0)) == ("kp_m", 0)  # two moved at once: kept
+    assert locus_gain(a, None, None) == ("kp_e", 0)  # the first numeric gain
+    assert locus_gain(Settings(controller="lqr", gains={"flag": True}), a, ("kp_e", 1)) is None
+
+
 def test_plant_error_goes_to_the_plant_and_the_model_stays_nominal():
     s = Settings(spread=0.1, seed=7, errors={"l_t": 0.1, "C_Tm_pos": -0.2})
     cfg = from_dict(config_tables(s))
@@ -290,7 +326,7 @@ def test_cli_app_bad_port_missing_panel_and_host_warning(monkeypatch, capsys):
     monkeypatch.setattr(app, "serve", lambda **kw: calls.append(kw))
     assert main(["app", "--host", "0.0.0.0", "--no-browser", "--port", "5123"]) == 0
     assert "warning: --host 0.0.0.0" in capsys.readouterr().err
-    assert calls == [{"port": 5123, "host": "0.0.0.0", "open_browser": False}]
+    assert calls == [{"port": 5123, "host": "0.0.0.0", "open_browser": False, "log": None}]
     monkeypatch.setitem(sys.modules, "panel", None)  # import panel -> ImportError
     assert main(["app"]) == 2
     assert "pip install '.[app]'" in capsys.readouterr().err
@@ -757,10 +793,10 @@ def test_a_controller_switch_shows_the_busy_sign_until_its_run_is_drawn(browser,
               f"{seen['hidden'] - seen['changed']:.0f} ms, new curves "
               f"{seen['data'] - seen['changed']:.0f} ms after the switch")
         # up before the new controller's widgets are built, the slow part of a switch, and
-        # within a second of it (219 ms measured at load 1; the bound leaves room for a
-        # loaded machine, the sign used to come after the widgets, 12.7 s)
+        # within 0.3 s of it (the browser shows it itself; through the server it took
+        # 0.2-0.9 s, and once came after the widgets, 12.7 s)
         assert seen["shown"] is not None and seen["shown"] < seen["widgets"] < seen["data"]
-        assert seen["changed"] is not None and seen["shown"] - seen["changed"] < 1000.0, seen
+        assert seen["changed"] is not None and seen["shown"] - seen["changed"] < 300.0, seen
         assert seen["hidden"] is not None and seen["hidden"] > seen["shown"]
     finally:
         ctx.close()

@@ -116,3 +116,20 @@ def test_the_page_lays_an_upload_over_its_plots_and_takes_it_away(run_folder):
     app.show_measured(None)
     assert not any(line.visible for line in app.plots.measured_lines)
     assert 'class="measured"' not in app.metrics.object
+
+
+def test_the_app_command_reads_its_log_first(run_folder, monkeypatch, capsys, tmp_path):
+    from twinrotor import app
+    from twinrotor.app.measured import MeasuredLog
+    from twinrotor.cli import main
+
+    calls = []
+    monkeypatch.setattr(app, "serve", lambda **kw: calls.append(kw))
+    assert main(["app", "--no-browser", "--log", str(tmp_path / "none.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "none.csv" in err and "not found" in err and len(err.strip().splitlines()) == 1
+    assert calls == []  # nothing served
+    folder, _ = run_folder
+    assert main(["app", "--no-browser", "--log", str(folder)]) == 0
+    assert isinstance(calls[0]["log"], MeasuredLog) and calls[0]["log"].rows == 1201
+    assert "1201 rows" in capsys.readouterr().out

@@ -10,7 +10,12 @@ import numpy as np
 import pytest
 
 from twinrotor import Parameters, simulate
-from twinrotor.closed_loop import closed_loop_jacobian, closed_loop_poles
+from twinrotor.closed_loop import (
+    LOCUS_FACTORS,
+    closed_loop_jacobian,
+    closed_loop_poles,
+    root_locus,
+)
 from twinrotor.control.designs import CascadeController, LqrController, PidController
 from twinrotor.linearize import linearize
 from twinrotor.references import ConstantReference
@@ -28,11 +33,9 @@ def _sorted(z: np.ndarray) -> np.ndarray:
     return z[np.lexsort((np.round(z.imag, 9), np.round(z.real, 9)))]
 
 
-def test_cascade_poles_equal_the_zoh_discretization_of_the_linearized_plant():
+def _zoh_poles(design: CascadeController, plant: Parameters) -> np.ndarray:
     """The cascade has no internal state: J = Ad + Bd K, Ad, Bd the exact ZOH of the
     plant's (A, B) (python-control) and K the law's gain from its sampled Python form."""
-    plant = _smooth_plant()
-    design = CascadeController(params=plant)
     point_sys = linearize(PSI, PHI, plant, outputs="full", dt=DT)
     Ad, Bd = np.asarray(point_sys.A), np.asarray(point_sys.B)
     from twinrotor.trim import trim
@@ -46,11 +49,39 @@ def test_cascade_poles_equal_the_zoh_discretization_of_the_linearized_plant():
         xp[i] += h
         xm[i] -= h
         K[:, i] = (ctrl(0.0, xp) - ctrl(0.0, xm)) / (2 * h)
-    expected = np.linalg.eigvals(Ad + Bd @ K)
+    return np.linalg.eigvals(Ad + Bd @ K)
+
+
+def test_cascade_poles_equal_the_zoh_discretization_of_the_linearized_plant():
+    plant = _smooth_plant()
+    design = CascadeController(params=plant)
     got = closed_loop_poles(design, PSI, PHI, plant, DT)
     assert got.deadbeat == 0 and len(got.z) == 6
-    np.testing.assert_allclose(_sorted(got.z), _sorted(expected), atol=1e-7)
+    np.testing.assert_allclose(_sorted(got.z), _sorted(_zoh_poles(design, plant)), atol=1e-7)
     assert got.stable
+
+
+def test_the_root_locus_is_the_zoh_poles_of_each_scaled_gain():
+    """K_P^m yaw scaled 0.25x to 4x: each entry is the ZOH reference of that design, and
+    the locus moves (its poles at 4x are not those at 0.25x)."""
+    plant = _smooth_plant()
+    design = CascadeController(params=plant)
+    locus = root_locus(design, "kp_m", 1, PSI, PHI, plant, DT, factors=(0.25, 1.0, 4.0))
+    assert [f for f, _ in locus] == [0.25, 1.0, 4.0]
+    for f, poles in locus:
+        scaled = dataclasses.replace(design, kp_m=(design.kp_m[0], design.kp_m[1] * f))
+        np.testing.assert_allclose(_sorted(poles.z), _sorted(_zoh_poles(scaled, plant)),
+                                   atol=1e-7)  # fmt: skip
+    assert np.max(np.abs(_sorted(locus[0][1].z) - _sorted(locus[2][1].z))) > 1e-3
+    assert LOCUS_FACTORS[0] == 0.25 and LOCUS_FACTORS[-1] == 4.0 and 1.0 in LOCUS_FACTORS
+
+
+def test_a_root_locus_names_a_gain_it_cannot_scale():
+    design = CascadeController()
+    with pytest.raises(ValueError, match="no numeric setting 'nothing'"):
+        root_locus(design, "nothing", 0, PSI, PHI)
+    with pytest.raises(ValueError, match="index must be 0 or 1"):
+        root_locus(design, "kp_m", None, PSI, PHI)
 
 
 @pytest.mark.parametrize("design_cls", [LqrController, PidController])

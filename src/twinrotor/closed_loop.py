@@ -43,12 +43,20 @@ from twinrotor.model.plant import rk4_step, saturate
 from twinrotor.parameters import Parameters, as_parameter_vector
 from twinrotor.trim import OperatingPoint, trim
 
-__all__ = ["ClosedLoopPoles", "closed_loop_jacobian", "closed_loop_poles"]
+__all__ = [
+    "LOCUS_FACTORS",
+    "ClosedLoopPoles",
+    "closed_loop_jacobian",
+    "closed_loop_poles",
+    "root_locus",
+]
 
 WARM_PERIODS = 20  # controller calls at the point before J is taken (memories, flags)
 _REL_STEP = 1e-6
 _INERT = 1e-9  # a Jacobian row or column within this of e_i: the slot is decoupled
 _DEADBEAT = 1e-6  # |z| below this: a deadbeat mode (faster than any period resolves)
+#: the factors a root locus scales its gain by: 0.25x to 4x, three to an octave
+LOCUS_FACTORS = tuple(2.0 ** (k / 3) for k in range(-6, 7))
 
 
 @dataclass(frozen=True)
@@ -200,3 +208,42 @@ def closed_loop_poles(
     s = np.log(z.astype(complex)) / dt
     order = np.lexsort((s.imag, s.real))
     return ClosedLoopPoles(z[order], s[order], float(dt), int(np.sum(~live)), point)
+
+
+def root_locus(
+    design: ControllerDesign,
+    gain: str,
+    index: int | None,
+    psi: float,
+    phi: float,
+    plant: Parameters | np.ndarray | str | None = None,
+    dt: float = 1e-3,
+    substeps: int = 1,
+    factors: tuple[float, ...] = LOCUS_FACTORS,
+) -> list[tuple[float, ClosedLoopPoles | str]]:
+    """The closed-loop poles as one gain is scaled: for each factor f, ``design`` with the
+    setting ``gain`` (component ``index`` of a pitch/yaw pair, or a scalar with None)
+    multiplied by f, linearized as :func:`closed_loop_poles` does. A factor whose design is
+    refused, cannot be trimmed or saturates gives the message instead of poles (a locus
+    may leave the linear region at its ends)."""
+    value = getattr(design, gain, None)
+    if value is None or isinstance(value, bool):
+        raise ValueError(f"{type(design).__name__} has no numeric setting {gain!r}")
+    pair = isinstance(value, tuple | list)
+    if pair != (index is not None) or (pair and index not in (0, 1)):
+        need = "a pair: index must be 0 or 1" if pair else "a scalar: index must be None"
+        raise ValueError(f"{gain!r} is {need}, got {index!r}")
+    out: list[tuple[float, ClosedLoopPoles | str]] = []
+    for f in factors:
+        if pair:
+            scaled = list(value)
+            scaled[index] = value[index] * f
+            new = tuple(scaled)
+        else:
+            new = value * f
+        try:
+            moved = dataclasses.replace(design, **{gain: new})
+            out.append((f, closed_loop_poles(moved, psi, phi, plant, dt, substeps)))
+        except (ValueError, RuntimeError) as exc:
+            out.append((f, str(exc)))
+    return out
