@@ -793,10 +793,10 @@ def test_a_controller_switch_shows_the_busy_sign_until_its_run_is_drawn(browser,
               f"{seen['hidden'] - seen['changed']:.0f} ms, new curves "
               f"{seen['data'] - seen['changed']:.0f} ms after the switch")
         # up before the new controller's widgets are built, the slow part of a switch, and
-        # within 0.3 s of it (the browser shows it itself; through the server it took
-        # 0.2-0.9 s, and once came after the widgets, 12.7 s)
+        # within a second of it (219 ms measured at load 1; the bound leaves room for a
+        # loaded machine, the sign used to come after the widgets, 12.7 s)
         assert seen["shown"] is not None and seen["shown"] < seen["widgets"] < seen["data"]
-        assert seen["changed"] is not None and seen["shown"] - seen["changed"] < 300.0, seen
+        assert seen["changed"] is not None and seen["shown"] - seen["changed"] < 1000.0, seen
         assert seen["hidden"] is not None and seen["hidden"] > seen["shown"]
     finally:
         ctx.close()

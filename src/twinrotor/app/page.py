@@ -66,11 +66,6 @@ BUSY_STYLE = {"position": "fixed", "top": "8px", "right": "16px", "z-index": "10
 RUNS = ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2),
                           thread_name_prefix="twinrotor-app-run")  # fmt: skip
 
-_SWITCH_JS = """
-text.text = '<span>switching to ' + cb_obj.value + ' …</span>';
-busy.visible = true;
-"""
-
 CSS = """
 table.metrics, table.poles {border-collapse: collapse; font-size: 13px;}
 table.metrics th, table.metrics td, table.poles th, table.poles td
@@ -112,15 +107,15 @@ class TuningApp:
         self.export = Export()
         self.pin_button = pn.widgets.Button(label="Pin this run", color="primary",
                                             css_classes=["pin-run"])  # fmt: skip
-        self.pin_button.on_click(lambda _: self.pin())
+        self.pin_button.on_click(lambda _: self._soon(self.pin))
         self.clear_button = pn.widgets.Button(label="Clear pins", color="light")
-        self.clear_button.on_click(lambda _: self.clear_pins())
+        self.clear_button.on_click(lambda _: self._soon(self.clear_pins))
         self.upload = pn.widgets.FileInput(accept=".csv,.parquet", multiple=False,
                                            css_classes=["measured-upload"])  # fmt: skip
         self.upload.param.watch(lambda e: self._soon(self._load_upload), "value")
         self.drop_log = pn.widgets.Button(label="Remove the log", color="light",
                                           css_classes=["measured-remove"])  # fmt: skip
-        self.drop_log.on_click(lambda _: self.show_measured(None))
+        self.drop_log.on_click(lambda _: self._soon(self._drop_log))
         self.log_status = pn.pane.HTML("", css_classes=["measured-status"],
                                        styles={"font-size": "12px"})  # fmt: skip
         self._doc = pn.state.curdoc
@@ -131,10 +126,6 @@ class TuningApp:
         self.controls = Controls(self.request_run,
                                  lambda fn: self._busy_then(fn, REBUILD_AFTER_MS),
                                  initial=self._query())  # fmt: skip
-        # a controller switch shows the busy sign in the browser itself, at once: the server
-        # would show it only after the round trip, behind the messages of the last run
-        self.controls.kind.jscallback(args={"busy": self.busy, "text": self.progress_text},
-                                      value=_SWITCH_JS)  # fmt: skip
         self._last_pole_point: tuple[float, float] | None = None
         self.show_measured(measured)
         self._do_run()
@@ -395,6 +386,9 @@ class TuningApp:
                 f"{log.rows} rows, 0–{log.duration:g} s; {html.escape(shown)}{note}</span>")
         if self.current is not None:
             self.metrics.object = metrics_html(self.current, self.pins, log)
+
+    def _drop_log(self) -> None:
+        self.show_measured(None)
 
     def _load_upload(self) -> None:
         content, name = self.upload.value, self.upload.filename or "uploaded log"
