@@ -277,34 +277,6 @@ def test_the_closed_loop_poles_follow_the_gains(short_app):
     assert _closed_loop_rows(short_app) == before
 
 
-def test_the_root_locus_is_of_the_gain_last_moved(short_app):
-    """The pole map's locus: the gain moved last (a single component), 13 linearizations
-    whose entry at 1x is the closed-loop table's poles; a reset of several keeps it."""
-    from twinrotor.app.runs import locus_gain
-    from twinrotor.closed_loop import LOCUS_FACTORS
-
-    short_app.controls.kind.value = "cascade"
-    short_app.controls.gain_fields["kp_m"][1].text.value = "3"
-    try:
-        assert short_app._locus_gain == ("kp_m", 1)
-        assert "K_P^m yaw" in short_app.pole_map.figure.title.text
-        data = short_app.pole_map.locus.data
-        assert sorted(set(data["f"])) == sorted(LOCUS_FACTORS)
-        at_one = np.sort_complex(data["x"][data["f"] == 1.0] + 1j * data["y"][data["f"] == 1.0])
-        now = short_app.pole_map.now.data
-        np.testing.assert_allclose(at_one, np.sort_complex(now["x"] + 1j * now["y"]),
-                                   atol=1e-9)  # fmt: skip
-    finally:
-        short_app.controls.gain_fields["kp_m"][1].text.value = "2.205"
-    a = Settings(gains={"kp_e": [10.5, 6.2], "kp_m": [13.2, 2.205], "feedforward": True})
-    b = Settings(gains={"kp_e": [10.5, 7.0], "kp_m": [13.2, 2.205], "feedforward": True})
-    c = Settings(gains={"kp_e": [1.0, 7.0], "kp_m": [1.0, 2.205], "feedforward": True})
-    assert locus_gain(b, a, None) == ("kp_e", 1)
-    assert locus_gain(c, b, ("kp_m", 0)) == ("kp_m", 0)  # two moved at once: kept
-    assert locus_gain(a, None, None) == ("kp_e", 0)  # the first numeric gain
-    assert locus_gain(Settings(controller="lqr", gains={"flag": True}), a, ("kp_e", 1)) is None
-
-
 def test_plant_error_goes_to_the_plant_and_the_model_stays_nominal():
     s = Settings(spread=0.1, seed=7, errors={"l_t": 0.1, "C_Tm_pos": -0.2})
     cfg = from_dict(config_tables(s))

@@ -39,17 +39,9 @@ from twinrotor.app import runs
 from twinrotor.app.animation import RigAnimation
 from twinrotor.app.controls import Controls
 from twinrotor.app.export import Export
-from twinrotor.app.gains import GAIN_TABLE
 from twinrotor.app.measured import MeasuredLog, read_measured
 from twinrotor.app.run_checks import loop_warning
-from twinrotor.app.views import (
-    MAX_PINS,
-    PoleMap,
-    TimePlots,
-    metrics_html,
-    poles_html,
-    warnings_html,
-)
+from twinrotor.app.views import MAX_PINS, TimePlots, metrics_html, poles_html, warnings_html
 
 __all__ = ["TuningApp"]
 
@@ -102,8 +94,6 @@ class TuningApp:
         self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS],
                                     width=330, styles={"overflow-x": "auto"})  # pins scroll
         self.poles = pn.pane.HTML("", css_classes=["poles-pane"], stylesheets=[CSS])
-        self.pole_map = PoleMap()
-        self._locus_gain: runs.LocusGain | None = None
         self.export = Export()
         self.pin_button = pn.widgets.Button(label="Pin this run", color="primary",
                                             css_classes=["pin-run"])  # fmt: skip
@@ -231,8 +221,6 @@ class TuningApp:
             self._fail(run)
             return
         self._seconds_per_sim_second = max(wall, 1e-3) / settings.duration
-        old = None if self.current is None else self.current.settings
-        self._locus_gain = runs.locus_gain(settings, old, self._locus_gain)
         self.current = run
         self.status.visible = False
         self.controls.clear_messages()
@@ -296,45 +284,8 @@ class TuningApp:
         closed = runs.closed_loop_at(run, *point)
         plant = self._poles(run.result.config.params, *point)
         self.poles.object = poles_html(*point, closed, plant)
-        self.pole_map.show(closed)
         self._loop_warning = None if isinstance(closed, str) else loop_warning(closed)
         self._show_warnings()
-        self._update_locus(run, point)
-
-    def _locus_label(self) -> str:
-        name, index = self._locus_gain
-        spec = GAIN_TABLE.get(name)
-        label = spec.label if spec else name
-        if index is None:
-            return label
-        return f"{label} {(spec.components if spec else ('pitch', 'yaw'))[index]}"
-
-    def _update_locus(self, run: runs.AppRun, point: tuple[float, float]) -> None:
-        """The root locus of the gain last moved, at the poles' point: 13 linearizations,
-        in a worker (skipped there if a newer run or point has come meanwhile)."""
-        gain = self._locus_gain
-        if gain is None:
-            self.pole_map.show_locus(None, "")
-            return
-        if (*point, *gain) in run.loci or not self._in_server():
-            self.pole_map.show_locus(runs.locus_at(run, *point, gain), self._locus_label())
-            return
-        doc = self._doc
-
-        def current() -> bool:
-            return run is self.current and point == self._last_pole_point \
-                and gain == self._locus_gain
-
-        def compute() -> None:
-            if current():  # a newer run or point: its own locus will be asked for
-                runs.locus_at(run, *point, gain)
-
-        def show_if_current() -> None:
-            if current() and (*point, *gain) in run.loci:
-                self.pole_map.show_locus(run.loci[(*point, *gain)], self._locus_label())
-
-        RUNS.submit(compute).add_done_callback(
-            lambda _: doc.add_next_tick_callback(show_if_current))
 
     def _show_warnings(self) -> None:
         found = [] if self.current is None else list(self.current.warnings)
@@ -416,8 +367,7 @@ class TuningApp:
         the window is too narrow for both."""
         metrics = pn.Column("### Metrics", self.metrics,
                             pn.Row(self.pin_button, self.clear_button), width=340)
-        poles = pn.Column("### Poles of the linearized loop", self.poles,
-                          pn.pane.Bokeh(self.pole_map.figure), width=380)  # fmt: skip
+        poles = pn.Column("### Poles of the linearized loop", self.poles, width=380)
         tables = pn.FlexBox(metrics, poles, flex_wrap="wrap", sizing_mode="stretch_width")
         return pn.Row(self.rig.panel(), tables, sizing_mode="stretch_width")
 

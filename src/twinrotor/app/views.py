@@ -13,16 +13,14 @@ from collections.abc import Sequence
 
 import numpy as np
 from bokeh.models import BoxAnnotation, ColumnDataSource, Range1d, Span
-from bokeh.palettes import Viridis256
 from bokeh.plotting import figure
-from bokeh.transform import log_cmap
 
 from twinrotor.app.measured import MEASURED, MeasuredLog
 from twinrotor.app.run_checks import RunWarning
 from twinrotor.app.runs import CURVES, METRIC_ROWS, AppRun
 from twinrotor.closed_loop import ClosedLoopPoles
 
-__all__ = ["MAX_PINS", "PoleMap", "TimePlots", "metrics_html", "poles_html", "warnings_html"]
+__all__ = ["MAX_PINS", "TimePlots", "metrics_html", "poles_html", "warnings_html"]
 
 MAX_PINS = 5
 PIN_COLORS = ("#7f7f7f", "#9467bd", "#8c564b", "#e377c2", "#bcbd22")
@@ -136,48 +134,6 @@ class TimePlots:
     def cursor(self, t: float) -> None:
         for span in self.cursors:
             span.location = t
-
-
-class PoleMap:
-    """The closed-loop poles in the s plane (crosses), and the root locus of one gain: the
-    poles as that gain is scaled 0.25x (dark) to 4x (yellow), circles. Left of the
-    imaginary axis is stable (|z| < 1 is Re s < 0)."""
-
-    def __init__(self) -> None:
-        self.now = ColumnDataSource({"x": [], "y": []}, name="poles-now")
-        self.locus = ColumnDataSource({"x": [], "y": [], "f": []}, name="locus")
-        self.figure = figure(height=300, width=370, title="closed-loop poles, s [1/s]",
-                             tools="pan,wheel_zoom,box_zoom,reset,save",
-                             toolbar_location="right", output_backend="canvas",
-                             x_axis_label="Re s", y_axis_label="Im s")  # fmt: skip
-        self.figure.add_layout(Span(location=0.0, dimension="height", line_color="#b35900",
-                                    line_dash="dashed", line_width=1))  # fmt: skip
-        self.figure.scatter("x", "y", source=self.locus, size=6, alpha=0.8,
-                            color=log_cmap("f", Viridis256, 0.25, 4.0))  # fmt: skip
-        self.figure.scatter("x", "y", source=self.now, marker="x", size=11, line_width=2,
-                            color="black")  # fmt: skip
-        self.figure.title.text_font_size = "10pt"
-
-    def show(self, closed: ClosedLoopPoles | str) -> None:
-        """The poles of the run shown (a message instead: none)."""
-        s = np.empty(0, complex) if isinstance(closed, str) else closed.s
-        self.now.data = {"x": s.real, "y": s.imag}
-
-    def show_locus(self, locus: list | str | None, label: str) -> None:
-        """``locus`` from ``runs.locus_at`` (a message or None: no locus)."""
-        xs, ys, fs = [], [], []
-        for f, poles in [] if locus is None or isinstance(locus, str) else locus:
-            if isinstance(poles, ClosedLoopPoles):
-                xs += list(poles.s.real)
-                ys += list(poles.s.imag)
-                fs += [f] * len(poles.s)
-        self.locus.data = {"x": np.array(xs), "y": np.array(ys), "f": np.array(fs)}
-        if isinstance(locus, str):
-            self.figure.title.text = f"closed-loop poles; no root locus: {locus[:60]}"
-        elif locus is None:
-            self.figure.title.text = "closed-loop poles, s [1/s]"
-        else:
-            self.figure.title.text = f"root locus: {label} × 0.25 (dark) … × 4 (yellow)"
 
 
 def _cell(value: float, scale: float) -> str:
