@@ -277,6 +277,38 @@ def test_the_closed_loop_poles_follow_the_gains(short_app):
     assert _closed_loop_rows(short_app) == before
 
 
+def test_the_pole_map_draws_the_root_locus_of_the_gain_last_moved(short_app):
+    """The pole map: the root locus of the gain moved last (a single component), whose
+    entry at 1x is the closed-loop table's poles; a change of several gains keeps it."""
+    from twinrotor.app import runs
+    from twinrotor.app.locus_view import pole_map_png
+    from twinrotor.closed_loop import LOCUS_FACTORS
+
+    short_app.controls.kind.value = "cascade"
+    short_app.controls.gain_fields["kp_m"][1].text.value = "3"
+    try:
+        assert short_app._locus_gain == ("kp_m", 1)
+        png = short_app.pole_map.object
+        assert isinstance(png, bytes) and png.startswith(b"\x89PNG")
+        run, point = short_app.current, short_app._last_pole_point
+        locus = runs.locus_at(run, *point, ("kp_m", 1))
+        assert [f for f, _ in locus] == list(LOCUS_FACTORS)
+        closed = runs.closed_loop_at(run, *point)
+        [at_one] = [poles for f, poles in locus if f == 1.0]
+        np.testing.assert_allclose(np.sort_complex(at_one.s), np.sort_complex(closed.s),
+                                   atol=1e-9)  # fmt: skip
+        assert png != pole_map_png(closed, None, "")  # the locus is in the picture
+    finally:
+        short_app.controls.gain_fields["kp_m"][1].text.value = "2.205"
+    a = Settings(gains={"kp_e": [10.5, 6.2], "kp_m": [13.2, 2.205], "feedforward": True})
+    b = Settings(gains={"kp_e": [10.5, 7.0], "kp_m": [13.2, 2.205], "feedforward": True})
+    c = Settings(gains={"kp_e": [1.0, 7.0], "kp_m": [1.0, 2.205], "feedforward": True})
+    assert runs.locus_gain(b, a, None) == ("kp_e", 1)
+    assert runs.locus_gain(c, b, ("kp_m", 0)) == ("kp_m", 0)  # two moved at once: kept
+    assert runs.locus_gain(a, None, None) == ("kp_e", 0)  # the first numeric gain
+    assert runs.locus_gain(Settings(controller="x", gains={"on": True}), a, ("kp_e", 1)) is None
+
+
 def test_plant_error_goes_to_the_plant_and_the_model_stays_nominal():
     s = Settings(spread=0.1, seed=7, errors={"l_t": 0.1, "C_Tm_pos": -0.2})
     cfg = from_dict(config_tables(s))
@@ -923,11 +955,18 @@ def test_the_closed_loop_poles_move_with_a_gain_and_a_saturated_run_is_warned(pa
     poles = page.locator(_CLOSED_LOOP).inner_text()
     assert page.locator(".loop-verdict").get_attribute("data-stable") == "true"
     assert not page.locator(".run-warnings").is_visible()  # the paper's run: nothing to say
+    pole_map = page.locator(".pole-map img")
+    pole_map.wait_for(timeout=60_000)
+    picture = pole_map.get_attribute("src")
     _drag(page, ".slider-kp_m-0", 20)
     deadline = time.monotonic() + 60  # the panes live in shadow roots: poll the locator
     while page.locator(_CLOSED_LOOP).inner_text() == poles and time.monotonic() < deadline:
         time.sleep(0.1)
     assert page.locator(_CLOSED_LOOP).inner_text() != poles
+    deadline = time.monotonic() + 60  # the locus is drawn after the table, in a worker
+    while pole_map.get_attribute("src") == picture and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert pole_map.get_attribute("src") != picture  # the locus of K_P^m pitch, drawn
     for axis in (0, 1):
         field = page.locator(f".text-kp_m-{axis} input")
         field.fill("60")

@@ -39,6 +39,8 @@ from twinrotor.app import runs
 from twinrotor.app.animation import RigAnimation
 from twinrotor.app.controls import Controls
 from twinrotor.app.export import Export
+from twinrotor.app.gains import GAIN_TABLE
+from twinrotor.app.locus_view import HEIGHT_PX, WIDTH_PX, pole_map_png
 from twinrotor.app.measured import MeasuredLog, read_measured
 from twinrotor.app.run_checks import loop_warning
 from twinrotor.app.views import MAX_PINS, TimePlots, metrics_html, poles_html, warnings_html
@@ -94,6 +96,9 @@ class TuningApp:
         self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS],
                                     width=330, styles={"overflow-x": "auto"})  # pins scroll
         self.poles = pn.pane.HTML("", css_classes=["poles-pane"], stylesheets=[CSS])
+        self.pole_map = pn.pane.PNG(None, width=WIDTH_PX, height=HEIGHT_PX,
+                                    css_classes=["pole-map"])  # fmt: skip
+        self._locus_gain: runs.LocusGain | None = None
         self.export = Export()
         self.pin_button = pn.widgets.Button(label="Pin this run", color="primary",
                                             css_classes=["pin-run"])  # fmt: skip
@@ -221,6 +226,8 @@ class TuningApp:
             self._fail(run)
             return
         self._seconds_per_sim_second = max(wall, 1e-3) / settings.duration
+        old = None if self.current is None else self.current.settings
+        self._locus_gain = runs.locus_gain(settings, old, self._locus_gain)
         self.current = run
         self.status.visible = False
         self.controls.clear_messages()
@@ -286,6 +293,47 @@ class TuningApp:
         self.poles.object = poles_html(*point, closed, plant)
         self._loop_warning = None if isinstance(closed, str) else loop_warning(closed)
         self._show_warnings()
+        self._update_pole_map(run, point, closed)
+
+    def _locus_label(self, gain: runs.LocusGain) -> str:
+        name, index = gain
+        spec = GAIN_TABLE.get(name)
+        label = spec.label if spec else name
+        if index is None:
+            return f"{label} × 0.25 … × 4"
+        component = (spec.components if spec else ("pitch", "yaw"))[index]
+        return f"{label} {component} × 0.25 … × 4"
+
+    def _update_pole_map(self, run: runs.AppRun, point: tuple[float, float],
+                         closed) -> None:  # fmt: skip
+        """The pole map with the root locus of the gain moved last (``runs.locus_at``: 13
+        linearizations) at the poles' point, computed and drawn in a worker, skipped there
+        when a newer run or point has come meanwhile."""
+        gain = self._locus_gain
+
+        def current() -> bool:
+            return (run is self.current and point == self._last_pole_point
+                    and gain == self._locus_gain)  # fmt: skip
+
+        def draw() -> bytes | None:
+            if not current():
+                return None
+            locus = None if gain is None else runs.locus_at(run, *point, gain)
+            label = "" if gain is None else self._locus_label(gain)
+            return pole_map_png(closed, locus, label)
+
+        if not self._in_server():
+            self.pole_map.object = draw()
+            return
+        doc = self._doc
+
+        def show(future: Future) -> None:
+            png = future.result()
+            if png is not None and current():
+                self.pole_map.object = png
+
+        RUNS.submit(draw).add_done_callback(
+            lambda future: doc.add_next_tick_callback(lambda: show(future)))
 
     def _show_warnings(self) -> None:
         found = [] if self.current is None else list(self.current.warnings)
@@ -367,7 +415,8 @@ class TuningApp:
         the window is too narrow for both."""
         metrics = pn.Column("### Metrics", self.metrics,
                             pn.Row(self.pin_button, self.clear_button), width=340)
-        poles = pn.Column("### Poles of the linearized loop", self.poles, width=380)
+        poles = pn.Column("### Poles of the linearized loop", self.poles, self.pole_map,
+                          width=380)  # fmt: skip
         tables = pn.FlexBox(metrics, poles, flex_wrap="wrap", sizing_mode="stretch_width")
         return pn.Row(self.rig.panel(), tables, sizing_mode="stretch_width")
 

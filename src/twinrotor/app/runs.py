@@ -22,7 +22,7 @@ import numpy as np
 
 from twinrotor import Parameters, Result, simulate
 from twinrotor.app.run_checks import RunWarning, run_warnings
-from twinrotor.closed_loop import ClosedLoopPoles, closed_loop_poles
+from twinrotor.closed_loop import ClosedLoopPoles, closed_loop_poles, root_locus
 from twinrotor.control import cascade_robust_stages
 from twinrotor.sampling import sample_parameters
 
@@ -35,6 +35,8 @@ __all__ = [
     "config_tables",
     "export_name",
     "frame_point",
+    "locus_at",
+    "locus_gain",
     "minmax_decimate",
     "poles_at",
     "run",
@@ -157,6 +159,7 @@ class AppRun:
     frames: dict[str, np.ndarray]  # FRAME_SIGNALS every FRAME_DT
     warnings: list[RunWarning] = field(default_factory=list)  # run_checks.run_warnings
     closed_loop: dict[tuple[float, float], ClosedLoopPoles | str] = field(default_factory=dict)
+    loci: dict[tuple, list | str] = field(default_factory=dict)  # locus_at's, by key
 
     @property
     def metrics(self) -> dict[str, float]:
@@ -201,6 +204,53 @@ def closed_loop_at(run: AppRun, psi: float, phi: float) -> ClosedLoopPoles | str
         except (ValueError, RuntimeError) as exc:  # TrimError, a saturated point, a law's stop
             run.closed_loop[point] = str(exc)
     return run.closed_loop[point]
+
+
+#: a gain of a locus: (setting, component of a pitch/yaw pair or None for a scalar)
+LocusGain = tuple[str, int | None]
+
+
+def locus_gain(new: Settings, old: Settings | None,
+               last: LocusGain | None) -> LocusGain | None:  # fmt: skip
+    """The gain whose root locus the page shows: the one component that changed from
+    ``old`` to ``new`` (the same controller), else ``last`` if ``new`` still has it, else
+    the first numeric gain of ``new``; None when it has none."""
+    def numeric(value) -> bool:
+        return not isinstance(value, bool) and isinstance(value, int | float)
+
+    def components(gains) -> dict[LocusGain, float]:
+        out = {}
+        for name, value in gains.items():
+            if isinstance(value, list | tuple) and len(value) == 2:
+                out |= {(name, i): v for i, v in enumerate(value) if numeric(v)}
+            elif numeric(value):
+                out[(name, None)] = value
+        return out
+
+    now = components(new.gains)
+    if old is not None and old.controller == new.controller:
+        before = components(old.gains)
+        moved = [key for key, v in now.items() if key in before and before[key] != v]
+        if len(moved) == 1:
+            return moved[0]
+    if last in now:
+        return last
+    return next(iter(now), None)
+
+
+def locus_at(run: AppRun, psi: float, phi: float, gain: LocusGain):
+    """The root locus of ``run``'s controller at the trim (psi, phi) as ``gain`` is scaled
+    0.25x to 4x (``twinrotor.closed_loop.root_locus``), or the message saying why there
+    is none. Kept on the run by point and gain."""
+    key = (psi, phi, *gain)
+    if key not in run.loci:
+        cfg = run.result.config
+        try:
+            run.loci[key] = root_locus(cfg.controller, gain[0], gain[1], psi, phi, cfg.params,
+                                       cfg.dt, cfg.substeps)  # fmt: skip
+        except (ValueError, TypeError) as exc:
+            run.loci[key] = str(exc)
+    return run.loci[key]
 
 
 def frame_point(run: AppRun, k: int) -> tuple[float, float]:
