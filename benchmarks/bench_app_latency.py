@@ -59,12 +59,15 @@ WATCH = """() => {
 }"""
 
 
-def _open(browser, url: str):
+def _open(browser, url: str, locus: bool = False):
     ctx = browser.new_context(viewport={"width": 1500, "height": 1250})
     page = ctx.new_page()
     page.set_default_timeout(60_000)
     page.goto(url, timeout=120_000)
     page.wait_for_function(READY)
+    if locus:  # the pole map with its root locus, drawn after every run
+        page.locator(".locus-toggle input").check()
+        page.locator(".pole-map img").wait_for()
     page.evaluate(WATCH)
     return page
 
@@ -126,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--query", default="",
                         help="the page's address query, e.g. controller=cascade-robust "
                              "(a run of seconds: then the simulation dominates the latency)")
+    parser.add_argument("--locus", action="store_true",
+                        help="tick the pole map with its root locus in every session")
     args = parser.parse_args(argv)
     if args.drags < 1:
         raise SystemExit(f"--drags must be at least 1, got {args.drags}")
@@ -151,12 +156,12 @@ def main(argv: list[str] | None = None) -> int:
         _wait_for_server(url, proc)
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-            first = _open(browser, page_url)
+            first = _open(browser, page_url, args.locus)
             _release_all([first], 50)  # the session's first update is its slowest: not timed
             for i in range(args.drags):
                 one += _release_all([first], -50 if i % 2 == 0 else 50)
                 server.append(_server_times(first))
-            second = _open(browser, page_url)
+            second = _open(browser, page_url, args.locus)
             _release_all([second], 50)
             for i in range(args.drags):
                 two += _release_all([first, second], -50 if i % 2 == 0 else 50)

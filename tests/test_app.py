@@ -285,9 +285,11 @@ def test_the_pole_map_draws_the_root_locus_of_the_gain_last_moved(short_app):
     from twinrotor.closed_loop import LOCUS_FACTORS
 
     short_app.controls.kind.value = "cascade"
+    assert not short_app.pole_map.visible  # off until asked for: it costs a second a run
+    short_app.locus_toggle.value = True
     short_app.controls.gain_fields["kp_m"][1].text.value = "3"
     try:
-        assert short_app._locus_gain == ("kp_m", 1)
+        assert short_app._locus_gain == ("kp_m", 1) and short_app.pole_map.visible
         png = short_app.pole_map.object
         assert isinstance(png, bytes) and png.startswith(b"\x89PNG")
         run, point = short_app.current, short_app._last_pole_point
@@ -300,6 +302,8 @@ def test_the_pole_map_draws_the_root_locus_of_the_gain_last_moved(short_app):
         assert png != pole_map_png(closed, None, "")  # the locus is in the picture
     finally:
         short_app.controls.gain_fields["kp_m"][1].text.value = "2.205"
+        short_app.locus_toggle.value = False
+    assert not short_app.pole_map.visible
     a = Settings(gains={"kp_e": [10.5, 6.2], "kp_m": [13.2, 2.205], "feedforward": True})
     b = Settings(gains={"kp_e": [10.5, 7.0], "kp_m": [13.2, 2.205], "feedforward": True})
     c = Settings(gains={"kp_e": [1.0, 7.0], "kp_m": [1.0, 2.205], "feedforward": True})
@@ -955,6 +959,7 @@ def test_the_closed_loop_poles_move_with_a_gain_and_a_saturated_run_is_warned(pa
     poles = page.locator(_CLOSED_LOOP).inner_text()
     assert page.locator(".loop-verdict").get_attribute("data-stable") == "true"
     assert not page.locator(".run-warnings").is_visible()  # the paper's run: nothing to say
+    page.locator(".locus-toggle input").check()
     pole_map = page.locator(".pole-map img")
     pole_map.wait_for(timeout=60_000)
     picture = pole_map.get_attribute("src")

@@ -96,9 +96,15 @@ class TuningApp:
         self.metrics = pn.pane.HTML("", css_classes=["metrics-pane"], stylesheets=[CSS],
                                     width=330, styles={"overflow-x": "auto"})  # pins scroll
         self.poles = pn.pane.HTML("", css_classes=["poles-pane"], stylesheets=[CSS])
-        self.pole_map = pn.pane.PNG(None, width=WIDTH_PX, height=HEIGHT_PX,
+        self.pole_map = pn.pane.PNG(None, width=WIDTH_PX, height=HEIGHT_PX, visible=False,
                                     css_classes=["pole-map"])  # fmt: skip
         self._locus_gain: runs.LocusGain | None = None
+        # off by default: 13 linearizations and a picture after each run are about a second
+        # of one core, which the browser's redraw needs on a small machine
+        self.locus_toggle = pn.widgets.Checkbox(
+            label="pole map with the root locus of the gain moved last", value=False,
+            css_classes=["locus-toggle"])  # fmt: skip
+        self.locus_toggle.param.watch(lambda _: self._soon(self._toggle_locus), "value")
         self.export = Export()
         self.pin_button = pn.widgets.Button(label="Pin this run", color="primary",
                                             css_classes=["pin-run"])  # fmt: skip
@@ -295,6 +301,11 @@ class TuningApp:
         self._show_warnings()
         self._update_pole_map(run, point, closed)
 
+    def _toggle_locus(self) -> None:
+        run, point = self.current, self._last_pole_point
+        if run is not None and point is not None:
+            self._update_pole_map(run, point, runs.closed_loop_at(run, *point))
+
     def _locus_label(self, gain: runs.LocusGain) -> str:
         name, index = gain
         spec = GAIN_TABLE.get(name)
@@ -309,6 +320,10 @@ class TuningApp:
         """The pole map with the root locus of the gain moved last (``runs.locus_at``: 13
         linearizations) at the poles' point, computed and drawn in a worker, skipped there
         when a newer run or point has come meanwhile."""
+        if not self.locus_toggle.value:
+            self.pole_map.visible = False
+            return
+        self.pole_map.visible = True
         gain = self._locus_gain
 
         def current() -> bool:
@@ -415,8 +430,8 @@ class TuningApp:
         the window is too narrow for both."""
         metrics = pn.Column("### Metrics", self.metrics,
                             pn.Row(self.pin_button, self.clear_button), width=340)
-        poles = pn.Column("### Poles of the linearized loop", self.poles, self.pole_map,
-                          width=380)  # fmt: skip
+        poles = pn.Column("### Poles of the linearized loop", self.poles, self.locus_toggle,
+                          self.pole_map, width=380)  # fmt: skip
         tables = pn.FlexBox(metrics, poles, flex_wrap="wrap", sizing_mode="stretch_width")
         return pn.Row(self.rig.panel(), tables, sizing_mode="stretch_width")
 
