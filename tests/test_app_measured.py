@@ -3,6 +3,8 @@ write, checked against the kernel's own metrics and against the file read by Num
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -133,3 +135,14 @@ def test_the_app_command_reads_its_log_first(run_folder, monkeypatch, capsys, tm
     assert main(["app", "--no-browser", "--log", str(folder)]) == 0
     assert isinstance(calls[0]["log"], MeasuredLog) and calls[0]["log"].rows == 1201
     assert "1201 rows" in capsys.readouterr().out
+
+
+def test_a_log_over_the_size_limit_is_refused_by_name(run_folder, monkeypatch):
+    from twinrotor.app import measured
+
+    folder, _ = run_folder
+    monkeypatch.setattr(measured, "MAX_LOG_BYTES", 1000)
+    for source in (folder, (folder / "trajectory.csv").read_bytes()):
+        with pytest.raises(ValueError, match="holds more than 0 MB: the app reads logs"):
+            read_measured(source, None if isinstance(source, Path) else "big.csv")
+    assert read_measured(b"t,psi\n0,1\n1,2\n", "small.csv").rows == 2

@@ -84,15 +84,15 @@ def thread_count(threads: object) -> int | None:
     return int(threads)
 
 
-def read_capped(path, what: str, limit: int = MAX_CONFIG_BYTES) -> bytes:
-    """The bytes of ``path``, refusing (ValueError naming the file) one that holds more than
-    ``limit``: a huge file, or a device like /dev/zero that never ends. Read errors
-    (missing file, a folder) are raised as the OSError they are."""
+def read_capped(path, what: str, limit: int = MAX_CONFIG_BYTES,
+                why: str = "not a configuration (a TOML config is a few KB)") -> bytes:
+    """The bytes of ``path``, refusing (ValueError naming the file, then ``why``) one that
+    holds more than ``limit``: a huge file, or a device like /dev/zero that never ends.
+    Read errors (missing file, a folder) are raised as the OSError they are."""
     with open(path, "rb") as fh:
         data = fh.read(limit + 1)
     if len(data) > limit:
-        raise ValueError(f"{what} {str(path)!r} holds more than {limit // 2**20} MB: not a "
-                         "configuration (a TOML config is a few KB)")
+        raise ValueError(f"{what} {str(path)!r} holds more than {limit // 2**20} MB: {why}")
     return data
 
 

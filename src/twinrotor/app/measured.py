@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from twinrotor import Parameters
+from twinrotor._checks import read_capped
 from twinrotor.app.runs import CURVE_BUCKETS, minmax_decimate
 from twinrotor.config import SimulationOptions
 from twinrotor.metrics import metrics_from_record
@@ -32,6 +33,7 @@ _READ = ("t", "psi", "phi", "psi_ref", "phi_ref", "u_m", "u_t", "omega_m", "omeg
 _FOR_METRICS = ("psi", "phi", "psi_ref", "phi_ref", "u_m", "u_t")
 MAX_LOG_BYTES = 512 * 2**20  # a 400 s run at 1 kHz with every column is about 90 MB
 LOG_FILES = ("trajectory.csv", "trajectory.parquet")  # looked for in a folder, in order
+_TOO_BIG = "the app reads logs up to that size (decimate it first)"
 
 
 @dataclass(frozen=True)
@@ -128,17 +130,13 @@ def read_measured(source: str | Path | bytes, name: str | None = None, *,
     if isinstance(source, bytes | bytearray):
         label = name or "uploaded log"
         content = bytes(source)
+        if len(content) > MAX_LOG_BYTES:
+            raise ValueError(f"log {label!r} holds more than {MAX_LOG_BYTES // 2**20} MB: "
+                             f"{_TOO_BIG}")
     else:
         path = _log_file(Path(source))
         label = name or str(path)
-        size = path.stat().st_size
-        if size > MAX_LOG_BYTES:
-            raise ValueError(f"log {label!r} is {size / 2**20:.0f} MB; the app reads logs up "
-                             f"to {MAX_LOG_BYTES // 2**20} MB (decimate it first)")
-        content = path.read_bytes()
-    if len(content) > MAX_LOG_BYTES:
-        raise ValueError(f"log {label!r} is {len(content) / 2**20:.0f} MB; the app reads logs "
-                         f"up to {MAX_LOG_BYTES // 2**20} MB (decimate it first)")
+        content = read_capped(path, "log", MAX_LOG_BYTES, _TOO_BIG)
     cols = _columns(_table(content, label), label)
     for axis in ("psi", "phi"):
         if axis in cols and f"{axis}_ref" in cols:

@@ -302,9 +302,11 @@ class TuningApp:
         self._update_pole_map(run, point, closed)
 
     def _toggle_locus(self) -> None:
+        """Ticked or not: draw (or hide) the map of the poles shown; poles still being
+        computed in a worker draw it themselves when they arrive (``_show_poles``)."""
         run, point = self.current, self._last_pole_point
-        if run is not None and point is not None:
-            self._update_pole_map(run, point, runs.closed_loop_at(run, *point))
+        if run is not None and point in run.closed_loop:
+            self._update_pole_map(run, point, run.closed_loop[point])
 
     def _locus_label(self, gain: runs.LocusGain) -> str:
         name, index = gain
