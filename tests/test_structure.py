@@ -16,7 +16,8 @@ from structure_rigs import TERM_VALUES, rig
 from test_identify import record
 from twinrotor.identify import structure
 from twinrotor.identify.data import read_log
-from twinrotor.identify.lumps import TERM_LUMPS, apply_lumps, term_lumps_of
+from twinrotor.identify.fit import BOUND
+from twinrotor.identify.lumps import TERM_LUMPS, apply_lumps, lumps_of, term_lumps_of
 from twinrotor.simulation.batch import simulate_batch
 
 EXPERIMENTS = ("pitch-swing", "pitch-thrust", "yaw", "coupled")
@@ -100,6 +101,24 @@ def test_term_lumps_round_trip_through_the_lump_rule() -> None:
     for name, value in lumps.items():
         assert term_lumps_of(back)[name] == pytest.approx(value, rel=1e-12), name
     assert back.active_terms == p.active_terms
+
+
+def test_corrected_coefficients_stay_in_the_staged_fits_range(choices) -> None:
+    """The regression's corrections of the paper's coefficients are a first guess: from a
+    base whose negative main thrust is 50x too large the correction wants about -98 %;
+    the result keeps every lump within [base / BOUND, base * BOUND] (a zero or negative
+    thrust coefficient used to end identify with a ParameterError)."""
+    logs, _ = choices["paper"]
+    base = PAPER.with_overrides(C_Tm_neg=50 * PAPER.C_Tm_neg)
+    choice = structure.select_structure(logs, base)
+    before, after = lumps_of(base), lumps_of(choice.params)
+    assert after["t_m_neg"] < before["t_m_neg"] / 2  # it did correct the lump
+    for name, value in after.items():
+        if before[name] > 0:
+            assert before[name] / BOUND * (1 - 1e-12) <= value <= before[name] * BOUND, name
+    assert structure._within_fit_range(-3.0, 2.0) == pytest.approx(2.0 / BOUND)
+    assert structure._within_fit_range(1e3, 2.0) == pytest.approx(2.0 * BOUND)
+    assert structure._within_fit_range(-1.0, 0.0) == 0.0
 
 
 def test_unknown_candidate_is_refused_by_name(choices) -> None:

@@ -46,6 +46,7 @@ import numpy as np
 from numba import njit
 
 from twinrotor.identify.data import Log
+from twinrotor.identify.fit import BOUND
 from twinrotor.identify.lumps import (
     TERM_TORQUE_LUMPS,
     TORQUE_LUMPS,
@@ -329,6 +330,15 @@ def select_structure(logs: list[Log], base: Parameters,
                            terms_params)
 
 
+def _within_fit_range(value: float, base: float) -> float:
+    """A corrected lump kept in the staged fit's range [base / BOUND, base * BOUND] (the
+    regression's correction is a first guess: it may be negative, or zero for a
+    coefficient the model needs positive); a lump that is zero stays non-negative."""
+    if base > 0.0:
+        return min(max(value, base / BOUND), base * BOUND)
+    return max(value, 0.0)
+
+
 def _result_params(base: Parameters, p0: np.ndarray, kept: list[str], term_cols: dict,
                    base_entries: tuple[str, ...], y: np.ndarray, fit_rows: np.ndarray,
                    base_cols: np.ndarray, decisions: dict) -> tuple[Parameters, Parameters]:
@@ -355,7 +365,8 @@ def _result_params(base: Parameters, p0: np.ndarray, kept: list[str], term_cols:
     for lump, (entry, m, length) in TORQUE_LUMPS.items():
         if entry in delta:
             scale = 1.0 if length is None else getattr(base, length)
-            target[lump] = max(lumps[lump] + delta[entry] * scale / inertia[m], 0.0)
+            target[lump] = _within_fit_range(lumps[lump] + delta[entry] * scale / inertia[m],
+                                             lumps[lump])
     if "lm_T1" in delta:
         target["g_c"] = p0[P.g] * p[P.lm_T1] / inertia["M11"]
     if "lm_T2" in delta:
