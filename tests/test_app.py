@@ -750,24 +750,29 @@ _WATCH_BUSY = """() => {
   const doc = Bokeh.documents[0];
   const busy = [...doc._all_models.values()]
     .find(m => m.css_classes && m.css_classes.includes('run-busy'));
+  const sign = Bokeh.index.find_one(busy).el.shadowRoot.querySelector('.busy-box');
   const gains = [...doc._all_models.values()]
     .find(m => m.css_classes && m.css_classes.includes('gains-box'));
   const curves = doc.get_model_by_name('curves');
-  const select = [...doc._all_models.values()]
-    .find(m => m.css_classes && m.css_classes.includes('select-controller'));
   const seen = window._busy = {t0: performance.now(), shown: null, hidden: null, data: null,
-                               widgets: null, box: null, changed: null};
+                               widgets: null, box: null, changed: null, server: null};
   const now = () => performance.now() - seen.t0;
-  select.property('value').change.connect(() => {
+  // the user's change of the select: the window's capture listener hears it first
+  window.addEventListener('input', () => {
     if (seen.changed === null) seen.changed = now();
-  });
-  busy.property('visible').change.connect(() => {
-    if (busy.visible && seen.shown === null) {
+  }, true);
+  new MutationObserver(() => {
+    const on = sign.hasAttribute('data-shown');
+    if (on && seen.shown === null) {
       seen.shown = now();
-      const r = Bokeh.index.find_one(busy).el.getBoundingClientRect();
+      const r = sign.getBoundingClientRect();
       seen.box = {x: r.x, y: r.y, width: r.width, height: r.height};
     }
-    if (!busy.visible && seen.shown !== null && seen.hidden === null) seen.hidden = now();
+    if (!on && seen.shown !== null && seen.hidden === null) seen.hidden = now();
+  }).observe(sign, {attributes: true, attributeFilter: ['data-shown']});
+  // the server's own word that a run is under way
+  busy.data.property('busy').change.connect(() => {
+    if (busy.data.busy && seen.server === null) seen.server = now();
   });
   curves.properties.data.change.connect(() => { if (seen.data === null) seen.data = now(); });
   gains.property('children').change.connect(() => {
@@ -788,23 +793,26 @@ def test_a_controller_switch_shows_the_busy_sign_until_its_run_is_drawn(browser,
         pg.locator(".select-controller select").select_option("cascade-robust")
         pg.locator(".plots-controller [data-controller='cascade-robust']").wait_for(
             state="attached", timeout=120_000)
-        pg.locator(".run-busy").first.wait_for(state="hidden", timeout=120_000)
-        pg.wait_for_function("() => window._busy.data !== null")
+        pg.wait_for_function("() => window._busy.hidden !== null && window._busy.data !== null",
+                             timeout=120_000)  # fmt: skip
         seen = pg.evaluate("() => window._busy")
         assert seen["shown"] is not None, "the busy sign never appeared"
+        # shown by the browser before the server's answer to the switch came back
+        assert seen["server"] is not None and seen["shown"] < seen["server"], seen
         box = seen["box"]  # where the sign was drawn when it appeared: in the window
         assert box["width"] > 100 and box["height"] > 10, box
         assert box["y"] >= 0 and box["y"] + box["height"] <= 720, box
         assert box["x"] >= 0 and box["x"] + box["width"] <= 1280, box
-        print(f"busy sign: shown {seen['shown'] - seen['changed']:.0f} ms, new widgets "
+        print(f"busy sign: shown {seen['shown'] - seen['changed']:.0f} ms, the server's "
+              f"{seen['server'] - seen['changed']:.0f} ms, new widgets "
               f"{seen['widgets'] - seen['changed']:.0f} ms, hidden "
               f"{seen['hidden'] - seen['changed']:.0f} ms, new curves "
               f"{seen['data'] - seen['changed']:.0f} ms after the switch")
         # up before the new controller's widgets are built, the slow part of a switch, and
-        # within a second of it (219 ms measured at load 1; the bound leaves room for a
-        # loaded machine, the sign used to come after the widgets, 12.7 s)
+        # within 0.3 s of it: the browser shows it in the select's own event (a sign sent
+        # by the server took 220-520 ms here, 12.7 s when it came after the widgets)
         assert seen["shown"] is not None and seen["shown"] < seen["widgets"] < seen["data"]
-        assert seen["changed"] is not None and seen["shown"] - seen["changed"] < 1000.0, seen
+        assert seen["changed"] is not None and seen["shown"] - seen["changed"] < 300.0, seen
         assert seen["hidden"] is not None and seen["hidden"] > seen["shown"]
     finally:
         ctx.close()

@@ -18,6 +18,7 @@ from typing import ClassVar
 
 import panel as pn
 
+from twinrotor.app.busy import SWITCH_CLASS
 from twinrotor.app.gains import FLAG_LABELS, controller_fields, feedback_controllers
 from twinrotor.app.runs import INDIVIDUAL_PARAMETERS, Settings
 
@@ -181,7 +182,7 @@ class Controls:
         self._defer = defer or (lambda fn: fn())
         kinds = feedback_controllers()
         self.kind = pn.widgets.Select(
-            label="Controller", options=kinds, css_classes=["select-controller"],
+            label="Controller", options=kinds, css_classes=[SWITCH_CLASS],
             value=_choice(initial.get("controller"), kinds, "cascade"),
         )  # fmt: skip
         self.kind.param.watch(lambda _: self._defer(self._rebuild_gains), "value")

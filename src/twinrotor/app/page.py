@@ -5,7 +5,8 @@ may run outside the Bokeh document's lock, so every change of a Bokeh model (plo
 happens in a next-tick callback of the session (``_soon``), which holds it; changes that
 arrive while one is pending are merged into it. Every run shows a busy sign first (in
 the window's corner, with the expected time once the last run's speed says it is longer
-than :data:`PROGRESS_AFTER`): the sign is sent to the browser, then the run starts in a
+than :data:`PROGRESS_AFTER`; on a controller switch the browser shows it by itself,
+``busy``): the sign is sent to the browser, then the run starts in a
 worker thread shared by the server's sessions (:data:`RUNS`; the compiled loop releases
 the GIL, so one session's run does not wait for another's), its result comes back to the
 session in a next-tick callback, and the sign goes when the newest run has ended. A run
@@ -37,6 +38,7 @@ import panel as pn
 from twinrotor import Parameters
 from twinrotor.app import runs
 from twinrotor.app.animation import RigAnimation
+from twinrotor.app.busy import BusySign
 from twinrotor.app.controls import Controls
 from twinrotor.app.export import Export
 from twinrotor.app.gains import GAIN_TABLE
@@ -52,9 +54,7 @@ CONTROLS_WIDTH = 330  # px of the controls column
 REBUILD_AFTER_MS = 100  # between the busy sign and a rebuild of the controls
 RUN_AFTER_MS = 20  # between the busy sign and a run
 #: the busy sign stays in the window's top right corner, wherever the page is scrolled
-BUSY_STYLE = {"position": "fixed", "top": "8px", "right": "16px", "z-index": "1000",
-              "background": "#fff8e1", "border": "1px solid #f0c36d", "border-radius": "4px",
-              "padding": "4px 10px", "box-shadow": "0 1px 4px rgba(0,0,0,0.2)"}  # fmt: skip
+BUSY_STYLE = {"position": "fixed", "top": "8px", "right": "16px", "z-index": "1000"}
 #: the runs of every session of this server: the compiled loop releases the GIL, so two
 #: sessions simulate at the same time instead of one waiting for the other
 RUNS = ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2),
@@ -84,11 +84,7 @@ class TuningApp:
                                       css_classes=["run-warnings"], sizing_mode="stretch_width")
         self._loop_warning = None
         self._run_id = 0
-        self.progress = pn.indicators.Progress(active=True, width=200,
-                                               css_classes=["run-progress"])  # fmt: skip
-        self.progress_text = pn.pane.HTML("", styles={"font-size": "13px"})
-        self.busy = pn.Row(self.progress, self.progress_text, visible=False,
-                           css_classes=["run-busy"], styles=BUSY_STYLE)  # fmt: skip
+        self.busy = BusySign(css_classes=["run-busy"], styles=BUSY_STYLE)
         self.shown = pn.pane.HTML("", css_classes=["plots-controller"],
                                   styles={"font-size": "14px"})
         self.timing = pn.pane.HTML("", css_classes=["run-timing"],
@@ -186,9 +182,8 @@ class TuningApp:
         duration, dt = float(c.duration.value), c.dt.value
         expected = self._seconds_per_sim_second * duration
         about = f" (about {expected:.1f} s)" if expected > PROGRESS_AFTER else ""
-        self.progress_text.object = (f"<span>simulating {duration:g} s of {c.kind.value} at "
-                                     f"dt = {dt:g} ms{about} …</span>")  # fmt: skip
-        self.busy.visible = True
+        self.busy.text = f"simulating {duration:g} s of {c.kind.value} at dt = {dt:g} ms{about} …"
+        self.busy.busy = True
         self._soon(fn, after_ms)
 
     def _do_run(self) -> None:
@@ -224,7 +219,7 @@ class TuningApp:
         try:
             self._show_run(settings, *computed)
         finally:
-            self.busy.visible = False
+            self.busy.busy = False
 
     def _show_run(self, settings: runs.Settings, run: runs.AppRun | BaseException,
                   wall: float) -> None:  # fmt: skip
