@@ -43,6 +43,9 @@ import tomli_w
 
 ROOT = Path(__file__).resolve().parents[1]
 SERVER = ROOT / "tests" / "foreign_rigs.py"
+sys.path.insert(0, str(SERVER.parent))
+from foreign_rigs import VARIANTS  # noqa: E402
+
 EXPERIMENTS = ("rotors", "pitch-swing", "pitch-thrust", "yaw", "yaw-free", "coupled")
 HANGING = ("pitch-thrust", "yaw-free", "coupled")
 RIG_TABLE = """
@@ -258,7 +261,7 @@ def fmt(x) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variant", default="manual", choices=("manual", "deadzone"))
+    ap.add_argument("--variant", default="manual", choices=tuple(VARIANTS))
     ap.add_argument("--work", default=None, help="work folder (default: a temp folder)")
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--no-structure", action="store_true",
@@ -269,9 +272,6 @@ def main(argv=None) -> int:
                     help="keep the fits already in --work and the figures of the last "
                     "results JSON (implies --reuse-logs)")
     a = ap.parse_args(argv)
-    sys.path.insert(0, str(SERVER.parent))
-    from foreign_rigs import VARIANTS
-
     work = Path(a.work or f"/tmp/foreign-rig-{a.variant}").resolve()
     work.mkdir(parents=True, exist_ok=True)
     hang = VARIANTS[a.variant].psi_h
@@ -291,6 +291,8 @@ def main(argv=None) -> int:
         ident = before["identify"]
         if "identify_accepted" in before:
             result["identify_accepted"] = before["identify_accepted"]
+        if a.skip_closed_loop and "closed_loop" in before:  # keep what is not re-run
+            result["closed_loop"] = before["closed_loop"]
     else:
         print("identify" + ("" if tag else " --structure"), flush=True)
         ident = identify(work, accept=False, out=id_dir, structure=not tag)

@@ -47,9 +47,14 @@ Parameters (``FOREIGN``), of a 33-220's size:
 * Kc = -1.25e-4 N m s/rad: at 267 rad/s the main rotor's reaction is -0.033 N m, the
   paper's C_Rm+ w^2 at its trim speed.
 
-The second variant, ``deadzone``, adds to each drive a dead zone of +-0.4 V after a
-backlash (hysteresis) of 0.15 V half-width: nothing twinrotor's rotor model (or its
-structural terms) can express; it stands for the poor fit that must be reported.
+Other variants (``VARIANTS``): ``static-reaction`` (the cross reaction without its
+lead-lag, T0 = Tp), ``static-reaction-odd-cable`` (that and an odd cable, c2 = 0) and
+``heavy-slow`` (a heavier beam hanging at -0.72 rad, the manual's slower rotor lags
+T_m = 1 s, T_t = 0.9 s, its stronger yaw friction, a stiffer odd cable and a larger
+reaction; 1.95 V holds the 0.63 rad pitch). The variant ``deadzone`` adds to each drive
+a dead zone of +-0.4 V after a backlash (hysteresis) of 0.15 V half-width: nothing
+twinrotor's rotor model (or its structural terms) can express; it stands for the poor fit
+that must be reported.
 
 ``python tests/foreign_rigs.py --port 0 ...`` serves the plant over UDP in lock-step (see
 ``serve``); it prints one JSON line with the port once bound and a JSON summary at the end.
@@ -127,7 +132,12 @@ class ForeignParams:
 
 
 FOREIGN = ForeignParams()
-VARIANTS = {"manual": FOREIGN, "deadzone": replace(FOREIGN, dead_zone=0.4, backlash=0.15)}
+VARIANTS = {"manual": FOREIGN, "deadzone": replace(FOREIGN, dead_zone=0.4, backlash=0.15),
+            "static-reaction": replace(FOREIGN, T0=FOREIGN.Tp),
+            "static-reaction-odd-cable": replace(FOREIGN, T0=FOREIGN.Tp, c2=0.0),
+            "heavy-slow": replace(FOREIGN, Mg=0.36, psi_h=-0.72, T_m=1.0, T_t=0.9, B1phi=0.08,
+                                  B2phi=0.008, c1=0.018, c2=0.0, c3=0.001, Kc=-1.8e-4,
+                                  T0=3.0, am_pos=1.6e-5)}
 
 
 def _h(u: float, k1p: float, k2p: float, k1n: float, k2n: float) -> float:

@@ -6,7 +6,8 @@ friction and cable terms together, all of them together, and a cable with an off
 angle. The magnitudes are of the size published TRMS models report for a 33-220 against
 the paper's own coefficients: a breakaway friction about twice the Coulomb one, a beam drag
 comparable to the viscous friction at 1 rad/s, a cable whose cubic part equals about half
-the linear one at 1 rad, the Feedback manual's gyroscopic coefficient, and rotor loads
+the linear one at 1 rad (and one whose quadratic, one-sided part is a quarter of it), the
+Feedback manual's gyroscopic coefficient, and rotor loads
 whose linear part is 10-25 % of omega^2 at the speeds that hold the paper's reference.
 
 Tests and benchmarks take a rig by name (``rig("cubic_cable")``) or iterate ``RIGS``;
@@ -22,6 +23,7 @@ TERM_VALUES: dict[str, dict[str, float]] = {
     "stribeck_friction": {"f_spsi": 1.0e-3, "f_sphi": 6.0e-4},
     "quadratic_drag": {"f_qpsi": 2.0e-3, "f_qphi": 0.02},
     "cubic_cable": {"C_c3": 0.008},
+    "asymmetric_cable": {"C_c2": 0.004},
     "gyroscopic": {"k_gy": 0.2},
     "linear_thrust": {"b_m_pos": 30.0, "b_m_neg": 15.0, "b_t_pos": 60.0, "b_t_neg": 40.0},
 }

@@ -100,6 +100,8 @@ def _typed_term_torque(name: str, p: Parameters, x: np.ndarray) -> np.ndarray:
         return -np.array([p.f_qpsi * dpsi * abs(dpsi), p.f_qphi * dphi * abs(dphi)])
     if name == "cubic_cable":
         return np.array([0.0, -p.C_c3 * (phi - p.phi_0) ** 3])
+    if name == "asymmetric_cable":
+        return np.array([0.0, -p.C_c2 * (phi - p.phi_0) ** 2])
     c_tm = p.C_Tm_pos if w_m >= 0 else p.C_Tm_neg
     if name == "gyroscopic":  # the Feedback manual's k_gy M_1 dphi cos psi, M_1 = C_Tm l_m Omega_m
         return np.array([-p.k_gy * c_tm * p.l_m * w_m * abs(w_m) * dphi * c, 0.0])
@@ -187,6 +189,19 @@ def test_cubic_cable_holds_a_constant_torque_at_the_real_root_of_its_cubic(phi_0
     assert abs(rows[-1, 1] - phi_0 - tau / p.C_c) > 0.1  # the linear cable would sit elsewhere
 
 
+@pytest.mark.parametrize("tau", [0.01, -0.01])
+def test_asymmetric_cable_holds_a_constant_torque_at_the_root_of_its_quadratic(tau) -> None:
+    """A constant yaw torque tau held by the cable alone: C_c d + C_c2 d^2 = tau, d = phi -
+    phi_0, at the root nearest rest, d = 2 tau / (C_c + sqrt(C_c^2 + 4 C_c2 tau)): the
+    same torque either way turns the beam by different angles."""
+    p = PAPER.with_overrides(f_cphi=0.0, f_vphi=0.05, C_c=0.016, C_c2=0.004, phi_0=0.3)
+    d = 2 * tau / (p.C_c + math.sqrt(p.C_c**2 + 4 * p.C_c2 * tau))
+    rows = _run_locked(p, [0.0, p.phi_0, 0.0, 0.0, 0.0, 0.0], LOCK_PSI, 80.0, h=2e-3,
+                       tau_phi=tau)
+    assert rows[-1, 1] == pytest.approx(p.phi_0 + d, abs=1e-6)
+    assert abs(rows[-1, 1] - p.phi_0 - tau / p.C_c) > 0.05  # the linear cable: elsewhere
+
+
 def test_the_cubic_cable_stores_the_energy_of_its_potential() -> None:
     """No friction, input or reaction torques (rotors at rest): T + V + C_c d^2/2 +
     C_c3 d^4/4 is conserved (Eqs. 27-28 with the cable's potential, d = phi - phi_0); with
@@ -201,6 +216,23 @@ def test_the_cubic_cable_stores_the_energy_of_its_potential() -> None:
     quadratic = (kinetic_energy(p, psi, dpsi, dphi) + potential_energy(p, psi)
                  + 0.5 * p.C_c * d**2)
     total = quadratic + 0.25 * p.C_c3 * d**4
+    assert np.max(np.abs(total - total[0])) / abs(total[0]) < 1e-8
+    assert np.max(np.abs(quadratic - quadratic[0])) / abs(total[0]) > 1e-3
+
+
+def test_the_asymmetric_cable_stores_the_energy_of_its_potential() -> None:
+    """As above with the one-sided cable: T + V + C_c d^2/2 + C_c2 d^3/3 is conserved; with
+    the cubic part of the potential left out it is not."""
+    zero = dict.fromkeys(("f_vpsi", "f_cpsi", "f_vphi", "f_cphi", "k_gt", "k_gm"), 0.0)
+    p = PAPER.with_overrides(**zero, C_c2=0.02, phi_0=0.2)
+    out, bounds, finite = integrate(p, [-0.6, 0.0, 0.2, 1.0, 0.0, 0.0], duration=5.0)
+    assert finite and p.psi_min + 0.05 < bounds[0] and bounds[1] < p.psi_max - 0.05
+    assert p.phi_min < bounds[2] and bounds[3] < p.phi_max  # no stop was hit
+    psi, phi, dpsi, dphi = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
+    d = phi - p.phi_0
+    quadratic = (kinetic_energy(p, psi, dpsi, dphi) + potential_energy(p, psi)
+                 + 0.5 * p.C_c * d**2)
+    total = quadratic + p.C_c2 * d**3 / 3
     assert np.max(np.abs(total - total[0])) / abs(total[0]) < 1e-8
     assert np.max(np.abs(quadratic - quadratic[0])) / abs(total[0]) > 1e-3
 

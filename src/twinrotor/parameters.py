@@ -122,6 +122,7 @@ class Parameters:
     f_qpsi: float = 0.0  # N m s^2/rad^2, pitch quadratic (aerodynamic) drag
     f_qphi: float = 0.0  # N m s^2/rad^2, yaw quadratic (aerodynamic) drag
     C_c3: float = 0.0  # N m/rad^3, cubic cable stiffness
+    C_c2: float = 0.0  # N m/rad^2, quadratic (one-sided) cable stiffness
     k_gy: float = 0.0  # s/rad, gyroscopic torque on pitch per main thrust torque, yaw rate
     b_m_pos: float = 0.0  # rad/s, linear term of the main rotor's load, omega_m >= 0
     b_m_neg: float = 0.0  # rad/s, the same, omega_m < 0
@@ -249,6 +250,11 @@ STRUCTURAL_TERMS: dict[str, StructuralTerm] = {
             "T_phi += C_c3 (phi - phi_0)^3",
             "a cable that stiffens (C_c3 > 0) or softens (C_c3 < 0) as it winds up"),
         StructuralTerm(
+            "asymmetric_cable", ("C_c2",), (),
+            "T_phi += C_c2 (phi - phi_0)^2",
+            "a cable stiffer on one side of its rest angle than on the other (C_c2 > 0: "
+            "stiffer for phi > phi_0)"),
+        StructuralTerm(
             "gyroscopic", ("k_gy",), (),
             "T_psi += k_gy (C_Tm l_m Omega_m) dphi cos psi",
             "the main rotor's gyroscopic torque on pitch while the beam turns in yaw"),
@@ -306,6 +312,7 @@ UNITS: dict[str, str] = {
     **dict.fromkeys(["v_spsi", "v_sphi", "b_m_pos", "b_m_neg", "b_t_pos", "b_t_neg"], "rad/s"),
     **dict.fromkeys(["f_qpsi", "f_qphi"], "N m s^2/rad^2"),
     "C_c3": "N m/rad^3",
+    "C_c2": "N m/rad^2",
     "k_gy": "s/rad",
 }
 

@@ -63,8 +63,8 @@ def add_identify_parser(sub) -> None:
                    "POOR FIT inside; loading it warns) and exit 0")
     p.add_argument("--structure", action="store_true",
                    help="after the staged fit, select the model's optional structural terms "
-                   "(friction laws, cubic cable, gyroscopic torque, linear thrust) the logs "
-                   "call for, by held-out BIC; writes structure.txt")
+                   "(friction laws, cubic and one-sided cable, gyroscopic torque, linear "
+                   "thrust) the logs call for, by held-out BIC; writes structure.txt")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.set_defaults(handler=_identify)

@@ -75,6 +75,7 @@ TERM_ENTRIES: dict[str, tuple[str, ...]] = {
     "stribeck_friction": ("f_spsi", "f_sphi"),
     "quadratic_drag": ("f_qpsi", "f_qphi"),
     "cubic_cable": ("C_c3",),
+    "asymmetric_cable": ("C_c2",),
     "gyroscopic": ("k_gy",),
     "linear_thrust": ("b_m_pos", "b_m_neg", "b_t_pos", "b_t_neg"),
 }

@@ -129,11 +129,11 @@ def cable_and_reaction_torque(
 ) -> tuple[float, float]:
     """T(q, omega_dot) of Eq. 53 in N m: cable spring minus the rotor reaction torques.
 
-    The cable is C_c (phi - phi_0) + C_c3 (phi - phi_0)^3 (the cubic term is structural,
-    zero by default)."""
+    The cable is C_c d + C_c2 d^2 + C_c3 d^3, d = phi - phi_0 (the quadratic and cubic
+    terms are structural, zero by default)."""
     t_psi = -p[P.k_gt] * domega_t
     d = phi - p[P.phi_0]
-    t_phi = p[P.C_c] * d + p[P.C_c3] * d * d * d - p[P.k_gm] * domega_m * c
+    t_phi = p[P.C_c] * d + (p[P.C_c2] + p[P.C_c3] * d) * d * d - p[P.k_gm] * domega_m * c
     return t_psi, t_phi
 
 
