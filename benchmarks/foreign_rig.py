@@ -6,21 +6,23 @@ lead-lag cross reaction, centrifugal and gyroscopic pitch torques), served over 
 lock-step with 4096-count encoders and 1 rad/s tacho noise. Everything twinrotor does here
 goes through its command line, as a rig user would:
 
-1. ``twinrotor experiment NAME --out exp/NAME`` for the six experiments; the rig's
-   ``[rig]`` table appended to each run.toml, ``[initial] psi`` set to where this beam
-   hangs for the experiments that start hanging;
+1. ``twinrotor experiment NAME --out exp/NAME`` for the six experiments, ``[initial] psi``
+   set to where this beam hangs for the experiments that start hanging;
 2. the server started with the experiment's pin (``[model] lock``), start (``[initial]``)
-   and period (``[simulation] dt``); ``twinrotor run --experiment exp/NAME --rig
-   udp://127.0.0.1:PORT --lockstep --out logs/NAME``;
+   and period (``[simulation] dt``); ``twinrotor run --experiment exp/NAME --config
+   rig.toml --rig udp://127.0.0.1:PORT --lockstep --out logs/NAME``;
 3. ``twinrotor identify --data logs/*/trajectory.csv --out id --structure`` (exit code,
    per-stage verdicts and VAF); when it is not good, once more with ``--accept-poor-fit``
    so that a controller model exists;
 4. the paper's scenario (30 s, 1 kHz, Kalman rates) with ``cascade``, ``cascade-robust``
-   and ``lqr`` built on the identified model, run in lock-step against the server with
-   both axes free; the errors after 10 s and 20 s from the server's true state.
+   (with its predictive stage, and without it as the page builds it for a real-time rig)
+   and ``lqr`` on the identified model (``--config CONTROLLER.toml --config
+   id/identified.toml --config rig.toml --config kalman.toml``), first simulated, then run
+   in lock-step against the server with both axes free; the errors after 10 s and 20 s
+   from the server's true state.
 
-    PYTHONPATH=src python benchmarks/foreign_rig.py [--variant manual|deadzone]
-        [--work DIR] [--skip-closed-loop]
+    PYTHONPATH=src python benchmarks/foreign_rig.py [--variant NAME] [--work DIR]
+        [--skip-closed-loop] [--no-structure] [--reuse-logs] [--reuse-id]
 
 Prints one table and writes ``benchmarks/results/foreign_rig_<variant>.json``.
 """
@@ -39,7 +41,6 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 
 ROOT = Path(__file__).resolve().parents[1]
 SERVER = ROOT / "tests" / "foreign_rigs.py"
@@ -54,10 +55,16 @@ encoder_counts_psi = 4096
 encoder_counts_phi = 4096
 tacho_scale = 1.0
 """
+KALMAN = '[estimator]\nkind = "kalman"\n'
+NO_PLAN = "[controller.predictive]\nhorizon = 0.0\n"
+# each controller's files before identified.toml, rig.toml and kalman.toml (the commands
+# of docs/on-your-rig.md, step 6)
 CONTROLLERS = {
-    "cascade": None,
-    "cascade-robust": ROOT / "configs" / "cascade-robust.toml",
-    "lqr": ROOT / "configs" / "lqr.toml",
+    "cascade": (),
+    "cascade-robust": (ROOT / "configs" / "cascade-robust.toml",),
+    # as docs/on-your-rig.md builds it for a real-time rig: the predictive stage off
+    "cascade-robust-no-plan": (ROOT / "configs" / "cascade-robust.toml", "no-plan.toml"),
+    "lqr": (ROOT / "configs" / "lqr.toml",),
 }
 
 
@@ -121,7 +128,7 @@ def record_experiments(work: Path, variant: str, hang: float) -> list[dict]:
         text = run_toml.read_text()
         if name in HANGING:
             text = set_initial_psi(text, hang)
-        run_toml.write_text(text + RIG_TABLE)
+        run_toml.write_text(text)
         cfg = tomllib.loads(run_toml.read_text())
         dt = cfg["simulation"]["dt"]
         dur = cfg["simulation"]["duration"]
@@ -131,8 +138,8 @@ def record_experiments(work: Path, variant: str, hang: float) -> list[dict]:
                         psi0=init.get("psi", 0.0), phi0=init.get("phi", 0.0), dt=dt,
                         periods=periods, seed=1, record=work / f"true-{name}.npz",
                         max_seconds=dur * 20 + 120)
-        code, out, err, secs = sh(["run", "--experiment", str(exp), "--rig",
-                                   f"udp://127.0.0.1:{server.port}", "--lockstep",
+        code, out, err, secs = sh(["run", "--experiment", str(exp), "--config", "rig.toml",
+                                   "--rig", f"udp://127.0.0.1:{server.port}", "--lockstep",
                                    "--out", str(log), "--overwrite"],
                                   timeout=dur * 20 + 120, cwd=work)
         summary = server.close()
@@ -173,20 +180,6 @@ def identify(work: Path, *, accept: bool, out: str, structure: bool = True) -> d
             "identified": (work / out / "identified.toml").exists()}
 
 
-def law_config(identified: Path, kind: str) -> dict:
-    ident = tomllib.loads(identified.read_text())
-    base = CONTROLLERS[kind]
-    ctrl = tomllib.loads(base.read_text())["controller"] if base else {"kind": kind}
-    ctrl = dict(ctrl)
-    ctrl["preset"] = ident["controller"].get("preset", "paper")
-    ctrl["parameters"] = ident["controller"].get("parameters", {})
-    return {"model": ident["model"], "controller": ctrl,
-            "simulation": {"duration": 30.0, "dt": 0.001},
-            "estimator": {"kind": "kalman"},
-            "rig": {"encoder_counts_psi": 4096, "encoder_counts_phi": 4096,
-                    "tacho_scale": 1.0}}
-
-
 def errors(log: Path, true: Path | None) -> dict:
     """Max |angle - reference| after 10 s and 20 s of a run's or a simulation's log (the
     server's true angles when its record ``true`` exists, else the log's angles)."""
@@ -215,21 +208,18 @@ def errors(log: Path, true: Path | None) -> dict:
 
 def closed_loop(work: Path, variant: str, identified: Path, tag: str = "") -> dict:
     res = {}
-    for kind in CONTROLLERS:
+    for kind, files in CONTROLLERS.items():
         kind_tag = kind + tag
-        cfg_path = work / f"law-{kind_tag}.toml"
-        # identify's header (its POOR FIT lines, which loading warns about) is kept, as
-        # `cat id/identified.toml rig.toml > law.toml` of docs/on-your-rig.md keeps it
-        header = "".join(x + "\n" for x in identified.read_text().splitlines()
-                         if x.startswith("#"))
-        cfg_path.write_text(header + tomli_w.dumps(law_config(identified, kind)))
+        configs = [str(f) for f in (*files, identified, "rig.toml", "kalman.toml")]
+        layers = [x for f in configs for x in ("--config", f)]
         # docs/on-your-rig.md step 6: the law on the identified model first
         sim_out = work / "logs" / f"law-sim-{kind_tag}"
-        code, o, e, secs = sh(["simulate", "--config", str(cfg_path), "--duration", "30",
+        code, o, e, secs = sh(["simulate", *layers, "--duration", "30",
                                "--out", str(sim_out), "--no-plots", "--overwrite"],
                               timeout=600, cwd=work)
         sim = {"code": code, "seconds": round(secs, 1),
-               "warnings": [x for x in e.splitlines() if "Warning" in x][:3]}
+               "warnings": [x for x in e.splitlines() if "Warning" in x][:3],
+               "message": "\n".join(x for x in e.splitlines()[-2:] if code != 0)}
         if (sim_out / "trajectory.csv").exists():
             sim.update(errors(sim_out / "trajectory.csv", None))
         server = Server(variant=variant, lock="none", psi0=0.0, phi0=0.0, dt=0.001,
@@ -237,7 +227,7 @@ def closed_loop(work: Path, variant: str, identified: Path, tag: str = "") -> di
                         max_seconds=900)
         out = work / "logs" / f"law-{kind_tag}"
         code, o, e, secs = sh(["run", "--rig", f"udp://127.0.0.1:{server.port}",
-                               "--lockstep", "--config", str(cfg_path), "--duration", "30",
+                               "--lockstep", *layers, "--duration", "30",
                                "--out", str(out), "--overwrite"], timeout=900, cwd=work)
         summary = server.close()
         last = [x for x in (o + e).splitlines() if x.strip()]
@@ -274,6 +264,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     work = Path(a.work or f"/tmp/foreign-rig-{a.variant}").resolve()
     work.mkdir(parents=True, exist_ok=True)
+    # docs/on-your-rig.md: the rig's description, and the two small files of step 6
+    for name, text in (("rig.toml", RIG_TABLE), ("kalman.toml", KALMAN),
+                       ("no-plan.toml", NO_PLAN)):
+        (work / name).write_text(text)
     hang = VARIANTS[a.variant].psi_h
     result: dict = {"variant": a.variant, "hanging_psi": hang, "work": str(work)}
     t0 = time.monotonic()
@@ -324,11 +318,11 @@ def main(argv=None) -> int:
         if "stage" in line or "structure" in line.lower():
             print("  " + line[:300])
     if "closed_loop" in result:
-        print(f"\n{'controller':<16} {'exit':>4} {'|e_psi|>10s':>12} {'|e_phi|>10s':>12} "
+        print(f"\n{'controller':<23} {'exit':>4} {'|e_psi|>10s':>12} {'|e_phi|>10s':>12} "
               f"{'|e_psi|>20s':>12} {'|e_phi|>20s':>12}  angles")
         for kind, r in result["closed_loop"].items():
             for label, x in ((kind, r), ("  on id. model", r["simulated_on_identified_model"])):
-                print(f"{label:<16} {x['code']:>4} {fmt(x.get('psi_after_10')):>12} "
+                print(f"{label:<23} {x['code']:>4} {fmt(x.get('psi_after_10')):>12} "
                       f"{fmt(x.get('phi_after_10')):>12} {fmt(x.get('psi_after_20')):>12} "
                       f"{fmt(x.get('phi_after_20')):>12}  {x.get('source', '-')}")
     out.write_text(json.dumps(result, indent=1) + "\n")

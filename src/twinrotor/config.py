@@ -337,17 +337,62 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(str(exc)) from None
 
 
-def load_config(path: str | Path) -> SimulationConfig:
-    """Read and validate a TOML file; errors name the file and the key."""
-    if not isinstance(path, str | os.PathLike):
-        raise ConfigError(f"a config file is named by a path, got {path!r}")
-    path = Path(path)
-    data = read_toml(path)
-    warn_if_poor_fit(path)
+ConfigPaths = str | os.PathLike | typing.Sequence[str | os.PathLike]
+
+
+def config_paths(paths: ConfigPaths | None) -> list[Path]:
+    """One config file's path, or several (layered in order), as a list of Paths."""
+    if paths is None:
+        return []
+    items = [paths] if isinstance(paths, str | os.PathLike) else list(paths)
+    for item in items:
+        if not isinstance(item, str | os.PathLike):
+            raise ConfigError(f"a config file is named by a path, got {item!r}")
+    return [Path(item) for item in items]
+
+
+def merge_tables(base: dict[str, Any], layer: dict[str, Any]) -> dict[str, Any]:
+    """``layer`` laid over ``base``: its keys win and its sub-tables merge into ``base``'s,
+    except a table that names another ``kind`` (a controller, an estimator, a reference
+    of another kind), which replaces the earlier one whole."""
+    out = dict(base)
+    for key, value in layer.items():
+        old = out.get(key)
+        if (isinstance(value, dict) and isinstance(old, dict)
+                and value.get("kind", old.get("kind")) == old.get("kind")):
+            out[key] = merge_tables(old, value)
+        else:
+            out[key] = value
+    return out
+
+
+def read_layers(paths: ConfigPaths | None) -> dict[str, Any]:
+    """The tables of one or more config files, each laid over the ones before it
+    (:func:`merge_tables`); a program's relative ``file`` is taken from its own file's
+    folder."""
+    merged: dict[str, Any] = {}
+    for path in config_paths(paths):
+        data = read_toml(path)
+        program = data.get("controller", {})
+        if isinstance(program, dict) and isinstance(program.get("file"), str):
+            data["controller"] = dict(program, file=str(path.parent / program["file"]))
+        merged = merge_tables(merged, data)
+    return merged
+
+
+def load_config(path: ConfigPaths) -> SimulationConfig:
+    """Read and validate a TOML file, or several laid over each other in order (a later
+    file's keys win, :func:`merge_tables`); errors name the files and the key."""
+    paths = config_paths(path)
+    if not paths:
+        raise ConfigError("no config file given")
+    for each in paths:
+        warn_if_poor_fit(each)
+    data = read_layers(paths)
     try:
-        return from_dict(data, base_dir=path.parent)
+        return from_dict(data)
     except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+        raise ConfigError(f"{' + '.join(map(str, paths))}: {exc}") from None
 
 
 _WORDS = {"`float`": "a number", "`int`": "an integer", "`array`": "a list", "`str`": "a string",

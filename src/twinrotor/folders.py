@@ -284,10 +284,13 @@ def check_manifest(folder: Path, manifest: dict) -> None:
                               f"{str(Path(folder) / MANIFEST)!r} if you did not write it)")
 
 
-def input_files(config: Path | None, cfg=None) -> list[Path]:
-    """The files a run reads for its config: the TOML itself and the program file of a
-    ``[controller] kind = "program"`` (``cfg``, the loaded config)."""
-    files = [Path(config)] if config is not None else []
+def input_files(config, cfg=None) -> list[Path]:
+    """The files a run reads for its config: the TOML files (a path, a list of them or
+    None) and the program file of a ``[controller] kind = "program"`` (``cfg``, the
+    loaded config)."""
+    from twinrotor.config import config_paths
+
+    files = config_paths(config)
     program = getattr(getattr(cfg, "controller", None), "file", None)
     if program:
         files.append(Path(program))

@@ -20,7 +20,10 @@ def add_parser(sub) -> None:
         description="Simulate the TRMS under a controller; writes trajectory.csv, "
         "trajectory.parquet, metrics.json, config.toml and Figures 6-11.",
     )
-    p.add_argument("--config", type=Path, help="TOML configuration file")
+    p.add_argument("--config", type=Path, action="append",
+                   help="TOML configuration file; repeat it to lay files over each other in "
+                   "order (a later file's keys win, e.g. --config configs/lqr.toml "
+                   "--config id/identified.toml)")
     p.add_argument("--duration", type=float, help="simulated time in s (default 400)")
     p.add_argument("--dt", type=float, help="controller period in s (default 0.001)")
     p.add_argument("--preset", choices=sorted(PRESETS), help="plant parameter preset")

@@ -50,7 +50,8 @@ def add_twin_parser(sub) -> None:
     p.add_argument("--port", type=int, required=True, help="UDP port (0: any free one)")
     p.add_argument("--host", help=f"address to bind (default {LOOPBACK}; anything else is "
                    "reachable from the network and prints a warning)")
-    p.add_argument("--config", type=Path, help="TOML configuration (plant, sensors, dt)")
+    p.add_argument("--config", type=Path, action="append", help="TOML configuration "
+                   "(plant, sensors, dt); repeat it to lay files over each other in order")
     p.add_argument("--lockstep", action="store_true",
                    help="advance one period per command instead of in wall-clock time")
     p.add_argument("--record", type=Path, metavar="FILE",
@@ -100,11 +101,14 @@ def add_run_parser(sub) -> None:
                        "timing columns, as the run goes), timing.json and config.toml.")
     p.add_argument("--rig", required=True, help="udp://HOST:PORT, or sim: the config's plant "
                    "in this process, in lock-step (as fast as it computes, not real time)")
-    p.add_argument("--config", type=Path, help="TOML configuration ([estimator], [rig], ...)")
+    p.add_argument("--config", type=Path, action="append",
+                   help="TOML configuration ([estimator], [rig], ...); repeat it to lay files "
+                   "over each other in order (a later file's keys win)")
     p.add_argument("--experiment", type=Path, metavar="DIR",
                    help="play the identification experiment 'twinrotor experiment NAME --out "
-                   "DIR' wrote (DIR/run.toml instead of --config): says which axis to pin "
-                   "and where the beam starts, and checks both")
+                   "DIR' wrote (DIR/run.toml, with any --config laid over it, such as your "
+                   "rig.toml): says which axis to pin and where the beam starts, and "
+                   "checks both")
     p.add_argument("--duration", type=float,
                    help="run time in s (required, except with --experiment: its duration)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
@@ -120,20 +124,19 @@ def add_run_parser(sub) -> None:
     p.set_defaults(handler=_run)
 
 
-def _run_config(args: argparse.Namespace) -> Path | None:
-    """The config file of a run: --config, or the run.toml of --experiment DIR."""
+def _run_config(args: argparse.Namespace) -> list[Path]:
+    """The config files of a run: the run.toml of --experiment DIR (if given), then each
+    --config in order."""
+    configs = list(args.config or ())
     if args.experiment is None:
         if args.duration is None:
             raise ValueError("give --duration (or --experiment DIR, which has its own)")
-        return args.config
-    if args.config is not None:
-        raise ValueError("give --experiment DIR or --config FILE, not both (a [rig] table "
-                         "for the experiment goes into DIR/run.toml)")
+        return configs
     path = args.experiment / "run.toml"
     if not path.is_file():
         raise ValueError(f"--experiment {str(args.experiment)!r} holds no run.toml; write "
                          f"one with 'twinrotor experiment NAME --out {args.experiment}'")
-    return path
+    return [path, *configs]
 
 
 def _experiment_name(path: Path) -> str | None:
@@ -219,7 +222,7 @@ def _run(args: argparse.Namespace) -> int:
     checks = measurement_checks(cfg, safety, lockstep=rig.lockstep,
                                 experiment=args.experiment is not None)
     if args.experiment is not None:
-        _announce_experiment(config, cfg, safety)
+        _announce_experiment(config[0], cfg, safety)
     with terminate_as_interrupt():
         _priority(args.rt_priority, "run")
         report = run(rig, cfg, safety, args.out,

@@ -7,7 +7,7 @@ import warnings
 from dataclasses import dataclass
 from typing import Any
 
-from twinrotor.config import ConfigError, read_toml, validate_table
+from twinrotor.config import ConfigError, config_paths, read_layers, validate_table
 from twinrotor.config_tables import RigTable
 from twinrotor.parameters import Parameters
 
@@ -95,8 +95,11 @@ def rig_settings(table: dict[str, Any] | RigTable, params: Parameters,
 
 
 def load_rig_settings(path, params: Parameters, dt: float | None = None) -> RigSettings:
-    table = read_toml(path).get("rig", {}) if path is not None else {}
+    """The ``[rig]`` table of a config file (or of several, laid over each other)."""
+    paths = config_paths(path)
+    table = read_layers(paths).get("rig", {})
     try:
         return rig_settings(table, params, dt)
     except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}" if path else str(exc)) from None
+        raise ConfigError(f"{' + '.join(map(str, paths))}: {exc}" if paths else str(exc)
+                          ) from None

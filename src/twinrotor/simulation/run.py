@@ -79,16 +79,17 @@ class Result:
 
 
 def resolve_config(
-    config: SimulationConfig | str | Path | dict[str, Any] | None = None,
+    config: SimulationConfig | str | Path | list | tuple | dict[str, Any] | None = None,
     *,
     duration: float | None = None,
     dt: float | None = None,
     preset: str | None = None,
 ) -> SimulationConfig:
-    """A validated config from an object, a TOML path or a dict, with keyword overrides."""
-    if config is None:
+    """A validated config from an object, a TOML path (or a list of them, laid over each
+    other in order) or a dict, with keyword overrides."""
+    if config is None or (isinstance(config, list | tuple) and not config):
         config = SimulationConfig()
-    elif isinstance(config, str | Path):
+    elif isinstance(config, str | Path | list | tuple):
         config = load_config(config)
     elif isinstance(config, dict):
         config = from_dict(config)
