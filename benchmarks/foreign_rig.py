@@ -6,8 +6,8 @@ lead-lag cross reaction, centrifugal and gyroscopic pitch torques), served over 
 lock-step with 4096-count encoders and 1 rad/s tacho noise. Everything twinrotor does here
 goes through its command line, as a rig user would:
 
-1. ``twinrotor experiment NAME --out exp/NAME`` for the six experiments, ``[initial] psi``
-   set to where this beam hangs for the experiments that start hanging;
+1. ``twinrotor experiment NAME --hang PSI --out exp/NAME`` for the six experiments, PSI
+   where this beam hangs;
 2. the server started with the experiment's pin (``[model] lock``), start (``[initial]``)
    and period (``[simulation] dt``); ``twinrotor run --experiment exp/NAME --config
    rig.toml --rig udp://127.0.0.1:PORT --lockstep --out logs/NAME``;
@@ -48,7 +48,6 @@ sys.path.insert(0, str(SERVER.parent))
 from foreign_rigs import VARIANTS  # noqa: E402
 
 EXPERIMENTS = ("rotors", "pitch-swing", "pitch-thrust", "yaw", "yaw-free", "coupled")
-HANGING = ("pitch-thrust", "yaw-free", "coupled")
 RIG_TABLE = """
 [rig]
 encoder_counts_psi = 4096
@@ -107,29 +106,17 @@ class Server:
         return json.loads(lines[-1]) if lines else {}
 
 
-def set_initial_psi(text: str, psi: float) -> str:
-    """run.toml with ``[initial] psi`` replaced (the beam hangs elsewhere than -0.62)."""
-    head, sep, tail = text.partition("[initial]")
-    tail = re.sub(r"(?m)^psi\s*=.*$", f"psi = {psi!r}", tail, count=1)
-    return head + sep + tail
-
-
 def record_experiments(work: Path, variant: str, hang: float) -> list[dict]:
     rows = []
     for name in EXPERIMENTS:
         exp, log = work / "exp" / name, work / "logs" / name
-        code, out, err, _ = sh(["experiment", name, "--out", str(exp), "--overwrite"],
-                               timeout=120, cwd=work)
+        code, out, err, _ = sh(["experiment", name, "--hang", repr(hang), "--out", str(exp),
+                                "--overwrite"], timeout=120, cwd=work)
         if code != 0:
             rows.append({"experiment": name, "step": "experiment", "code": code,
                          "message": err.strip()[-400:]})
             continue
-        run_toml = exp / "run.toml"
-        text = run_toml.read_text()
-        if name in HANGING:
-            text = set_initial_psi(text, hang)
-        run_toml.write_text(text)
-        cfg = tomllib.loads(run_toml.read_text())
+        cfg = tomllib.loads((exp / "run.toml").read_text())
         dt = cfg["simulation"]["dt"]
         dur = cfg["simulation"]["duration"]
         init = cfg.get("initial", {})

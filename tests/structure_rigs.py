@@ -7,8 +7,10 @@ angle. The magnitudes are of the size published TRMS models report for a 33-220 
 the paper's own coefficients: a breakaway friction about twice the Coulomb one, a beam drag
 comparable to the viscous friction at 1 rad/s, a cable whose cubic part equals about half
 the linear one at 1 rad (and one whose quadratic, one-sided part is a quarter of it), the
-Feedback manual's gyroscopic coefficient, and rotor loads
-whose linear part is 10-25 % of omega^2 at the speeds that hold the paper's reference.
+Feedback manual's gyroscopic coefficient, rotor loads whose linear part is 10-25 % of
+omega^2 at the speeds that hold the paper's reference, and a linear reaction of the main
+rotor on the yaw of the Feedback manual's size (equal to the paper's C_Rm omega^2 at
+260 rad/s, so that the reaction there is twice the paper's).
 
 Tests and benchmarks take a rig by name (``rig("cubic_cable")``) or iterate ``RIGS``;
 ``TERMS_OF`` says which terms each rig has, so a structure selection can be scored.
@@ -26,6 +28,7 @@ TERM_VALUES: dict[str, dict[str, float]] = {
     "asymmetric_cable": {"C_c2": 0.004},
     "gyroscopic": {"k_gy": 0.2},
     "linear_thrust": {"b_m_pos": 30.0, "b_m_neg": 15.0, "b_t_pos": 60.0, "b_t_neg": 40.0},
+    "linear_reaction": {"C_Rm_lin": 1.2e-4},
 }
 
 TERMS_OF: dict[str, tuple[str, ...]] = {

@@ -4,6 +4,7 @@ verdicts: held-out scores, the data checks, the exit code of a poor fit."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -261,6 +262,37 @@ def test_experiment_cli_lists_and_writes(tmp_path, capsys):
     assert _run(["experiment", "yaw", "--out", tmp_path / "yaw"]) == 0
     assert (tmp_path / "yaw" / "program.csv").is_file()
     assert _run(["experiment", "nope", "--out", tmp_path / "x"]) == 2
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("hang", [-0.55, -0.72])
+def test_experiments_written_for_another_hanging_angle_stay_inside_the_soft_limit(
+        tmp_path, capsys, hang):
+    """``experiment --hang``: the hanging experiments start at the given angle, and the
+    pitch-swing released from where it says swings, on a rig that is not this model (the
+    Feedback-form plant of foreign_rigs, its beam hanging at ``hang``), no lower than
+    0.05 rad inside the default soft limit and by at least 0.1 rad."""
+    from dataclasses import replace
+
+    from foreign_rigs import VARIANTS, ForeignPlant
+    from twinrotor.config import load_config
+
+    for name in ("pitch-thrust", "yaw-free", "coupled"):
+        assert _run(["experiment", name, "--hang", hang, "--out", tmp_path / name]) == 0
+        assert load_config(tmp_path / name / "run.toml").initial_state[0] == hang
+    assert _run(["experiment", "pitch-swing", "--hang", hang, "--out", tmp_path / "s"]) == 0
+    assert "starting at psi" in capsys.readouterr().out
+    release = load_config(tmp_path / "s" / "run.toml").initial_state[0]
+    plant = ForeignPlant(replace(VARIANTS["heavy-slow"], psi_h=hang), psi0=release,
+                         lock="phi", dt=0.005)
+    low = release
+    for _ in range(2000):  # 10 s, rotors off
+        plant.step(0.0, 0.0)
+        low = min(low, plant.x[0])
+    soft = tr.Parameters().psi_min + 0.05
+    assert release - hang >= 0.1 and low > soft + 0.05, (release, low)
+    assert _run(["experiment", "pitch-swing", "--hang", -0.98, "--out", tmp_path / "x"]) == 2
+    assert "no room for pitch-swing" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 
@@ -598,3 +630,22 @@ def test_an_unexcited_lump_is_named(tmp_path):
     (v,) = result.verdicts
     assert v.verdict == "poor"
     assert [r.split(" ")[0] for r in v.reasons if "not excited" in r] == ["q_m_neg"]
+
+
+def test_a_run_stopped_early_fails_its_stage_with_exit_3(tmp_path, capsys):
+    """A pitch-swing played with a soft limit inside the swing stops at the limit: its log
+    is the first second of a 60 s experiment, and identify names it instead of fitting it."""
+    exp, log = tmp_path / "exp", tmp_path / "log"
+    assert _run(["experiment", "pitch-swing", "--out", exp]) == 0
+    rig = tmp_path / "rig.toml"
+    rig.write_text("[rig]\npsi_min = -0.5\n")
+    assert _run(["run", "--experiment", exp, "--config", rig, "--rig", "sim", "--out",
+                 log]) != 0
+    assert "soft limit" in json.loads((log / "timing.json").read_text())["reason"]
+    capsys.readouterr()
+    out = tmp_path / "id"
+    assert _run(["identify", "--data", log / "trajectory.csv", "--out", out,
+                 "--no-plots"]) == 3
+    err = capsys.readouterr().err
+    assert "stage 'pitch-swing' failed: the run of" in err and "stopped after" in err
+    assert "soft limit" in err and not (out / "identified.toml").exists()

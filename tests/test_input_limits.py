@@ -168,10 +168,15 @@ def test_a_config_nested_too_deeply_is_one_line(tmp_path):
 
 
 # -- wrong types at the public entries ------------------------------------------------------
-@pytest.mark.parametrize("config", [123, 1.5, ["run.toml"], object()])
+@pytest.mark.parametrize("config", [123, 1.5, object()])
 def test_simulate_of_a_wrong_type_names_it(config):
     with pytest.raises(ConfigError, match="config must be a SimulationConfig"):
         simulate(config)
+
+
+def test_simulate_of_a_list_holding_no_path_names_the_item():
+    with pytest.raises(ConfigError, match="named by a path, got 123"):
+        simulate(["run.toml", 123])
 
 
 def test_load_config_of_a_number():

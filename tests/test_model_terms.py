@@ -102,6 +102,8 @@ def _typed_term_torque(name: str, p: Parameters, x: np.ndarray) -> np.ndarray:
         return np.array([0.0, -p.C_c3 * (phi - p.phi_0) ** 3])
     if name == "asymmetric_cable":
         return np.array([0.0, -p.C_c2 * (phi - p.phi_0) ** 2])
+    if name == "linear_reaction":  # the Feedback manual's Kc omega_m, here with cos psi
+        return np.array([0.0, -p.C_Rm_lin * w_m * c])
     c_tm = p.C_Tm_pos if w_m >= 0 else p.C_Tm_neg
     if name == "gyroscopic":  # the Feedback manual's k_gy M_1 dphi cos psi, M_1 = C_Tm l_m Omega_m
         return np.array([-p.k_gy * c_tm * p.l_m * w_m * abs(w_m) * dphi * c, 0.0])

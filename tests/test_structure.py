@@ -47,18 +47,20 @@ def test_the_paper_plant_keeps_no_term(choices) -> None:
 def test_a_rig_with_other_forms_keeps_the_terms_its_logs_show(choices) -> None:
     _, choice = choices["all_terms"]
     truth = rig("all_terms")
-    # the cable, gyroscopic and thrust-curve terms stand far above the noise; the two
-    # friction laws at these sizes do not (docs/model.md, "Selecting the terms")
-    assert {"cubic_cable", "asymmetric_cable", "gyroscopic", "linear_thrust"} <= set(choice.kept)
-    for term in ("cubic_cable", "asymmetric_cable", "gyroscopic", "linear_thrust"):
+    # the cable, gyroscopic, thrust-curve and reaction terms stand far above the noise;
+    # the two friction laws at these sizes do not, and are not checked (docs/model.md,
+    # "Selecting the terms")
+    strong = ("cubic_cable", "asymmetric_cable", "gyroscopic", "linear_thrust",
+              "linear_reaction")
+    assert set(strong) <= set(choice.kept)
+    for term in strong:
         d = choice.decisions[term]
         assert d.bic_change < -structure.MIN_GAIN and "BIC" in d.reason
         for entry, value in TERM_VALUES[term].items():
-            if entry == "b_m_neg":  # weakly determined: 13.1 without the one-sided cable,
-                continue  # 8.5 with it (docs/model.md, "Selecting the terms")
             assert getattr(choice.params, entry) == pytest.approx(value, rel=0.25), entry
     assert choice.params.C_c3 == pytest.approx(truth.C_c3, rel=0.05)
     assert choice.params.C_c2 == pytest.approx(truth.C_c2, rel=0.1)
+    assert choice.params.C_Rm_lin == pytest.approx(truth.C_Rm_lin, rel=0.1)
     assert choice.params.k_gy == pytest.approx(truth.k_gy, rel=0.2)
     assert "kept" in choice.summary() and "cubic_cable" in choice.summary()
 

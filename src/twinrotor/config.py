@@ -344,7 +344,12 @@ def config_paths(paths: ConfigPaths | None) -> list[Path]:
     """One config file's path, or several (layered in order), as a list of Paths."""
     if paths is None:
         return []
-    items = [paths] if isinstance(paths, str | os.PathLike) else list(paths)
+    if isinstance(paths, str | os.PathLike):
+        items = [paths]
+    elif isinstance(paths, list | tuple):
+        items = list(paths)
+    else:
+        raise ConfigError(f"a config file is named by a path, got {paths!r}")
     for item in items:
         if not isinstance(item, str | os.PathLike):
             raise ConfigError(f"a config file is named by a path, got {item!r}")
@@ -386,9 +391,9 @@ def load_config(path: ConfigPaths) -> SimulationConfig:
     paths = config_paths(path)
     if not paths:
         raise ConfigError("no config file given")
+    data = read_layers(paths)  # first: it refuses what is not a config (/dev/zero)
     for each in paths:
         warn_if_poor_fit(each)
-    data = read_layers(paths)
     try:
         return from_dict(data)
     except ConfigError as exc:

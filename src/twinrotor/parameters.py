@@ -128,6 +128,7 @@ class Parameters:
     b_m_neg: float = 0.0  # rad/s, the same, omega_m < 0
     b_t_pos: float = 0.0  # rad/s, linear term of the tail rotor's load, omega_t >= 0
     b_t_neg: float = 0.0  # rad/s, the same, omega_t < 0
+    C_Rm_lin: float = 0.0  # N m s/rad, main rotor's reaction on yaw linear in omega_m
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -263,6 +264,11 @@ STRUCTURAL_TERMS: dict[str, StructuralTerm] = {
             "Omega_i = omega_i |omega_i| + b_i+- omega_i",
             "thrust and drag curves with a linear part, asymmetric in the rotor's "
             "direction"),
+        StructuralTerm(
+            "linear_reaction", ("C_Rm_lin",), (),
+            "T_phi += C_Rm_lin omega_m cos psi",
+            "a reaction torque of the main rotor on the yaw that grows linearly with its "
+            "speed (the Feedback manual's Kc omega_m), beside the paper's C_Rm omega_m^2"),
     )
 }
 
@@ -313,6 +319,7 @@ UNITS: dict[str, str] = {
     **dict.fromkeys(["f_qpsi", "f_qphi"], "N m s^2/rad^2"),
     "C_c3": "N m/rad^3",
     "C_c2": "N m/rad^2",
+    "C_Rm_lin": "N m s/rad",
     "k_gy": "s/rad",
 }
 
@@ -378,6 +385,7 @@ _NON_NEGATIVE = [
     "b_m_neg",
     "b_t_pos",
     "b_t_neg",
+    "C_Rm_lin",
 ]
 
 

@@ -8,7 +8,8 @@ u = N^-1 [gamma_e - Gamma(omega)] (Eq. 55), with no omega_dot* feed-forward (err
 
 All model terms are the plant's own kernels evaluated with the controller's (nominal)
 parameter vector; D is C q_dot + G + F + the cable torque, i.e. Eq. 45 without the
-reaction torques (Eq. 58).
+reaction torques (Eq. 58); a structural reaction linear in omega_m (zero by default) is in
+D at the measured omega_m.
 
 Eq. 61 is solved for Omega by the model's direction-consistent inverse of E
 (``model.inverse.solve_rotor_speeds``, erratum 5, which also inverts the model's
@@ -62,7 +63,7 @@ def mechanical_demand(x, ref, gains, p, gamma_psi_extra: float, gamma_phi_extra:
     m11, m12, m22 = mass_matrix(s, c, p)
     c11, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
     f_psi, f_phi = friction_torque(dpsi, dphi, p)
-    _, cable = cable_and_reaction_torque(c, phi, 0.0, 0.0, p)
+    _, cable = cable_and_reaction_torque(c, phi, x[4], 0.0, 0.0, p)
     d_psi = c11 * dpsi + c12 * dphi + gravity_torque(s, c, p) + f_psi  # Eq. 59
     d_phi = c21 * dpsi + c22 * dphi + f_phi + cable  # Eq. 60
     return m11 * g_psi + m12 * g_phi + d_psi, m12 * g_psi + m22 * g_phi + d_phi, g_psi, g_phi

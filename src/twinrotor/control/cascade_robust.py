@@ -259,7 +259,7 @@ def lumped_torque(q_prev, dq_now, dt: float, om_m: float, om_t: float, dom_m: fl
     m11, m12, m22 = mass_matrix(s, c, p)
     _, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
     f_psi, f_phi = smooth_friction(dpsi, dphi, p, band)
-    t_psi, t_phi = cable_and_reaction_torque(c, phi, dom_m, dom_t, p)
+    t_psi, t_phi = cable_and_reaction_torque(c, phi, om_m, dom_m, dom_t, p)
     e11, e12, e21, e22 = input_matrix(c, om_m >= 0.0, om_t >= 0.0, p)
     e11 = e11 * gyroscopic_scale(c, dphi, p)
     big_m, big_t = rotor_loads(om_m, om_t, p)

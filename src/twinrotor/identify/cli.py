@@ -17,12 +17,16 @@ def add_experiment_parser(sub) -> None:
     p.add_argument("name", nargs="?", help="experiment name (see --list)")
     p.add_argument("--out", type=Path, help="output folder")
     p.add_argument("--list", action="store_true", help="list the experiments")
+    p.add_argument("--hang", type=float, metavar="PSI",
+                   help="the pitch angle (rad) where your beam hangs at rest (default: the "
+                   "paper's -0.62): the experiments that start hanging start there, and "
+                   "pitch-swing's release is set from it")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.set_defaults(handler=_experiment)
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from twinrotor.identify.experiments import EXPERIMENTS, write_experiment
+    from twinrotor.identify.experiments import EXPERIMENTS, start_angles, write_experiment
     from twinrotor.output import atomic_folder
 
     if args.list:
@@ -34,10 +38,13 @@ def _experiment(args: argparse.Namespace) -> int:
         raise ValueError("give an experiment NAME and --out DIR (or --list)")
     if args.name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {args.name!r} (known: {', '.join(EXPERIMENTS)})")
+    initial = start_angles(EXPERIMENTS[args.name], args.hang)  # refused before any file
     with atomic_folder(args.out, command="experiment", overwrite=args.overwrite) as stage:
-        files = write_experiment(args.name, stage.tmp)
+        files = write_experiment(args.name, stage.tmp, args.hang)
+    start = f", starting at psi = {initial['psi']:g} rad" if args.hang is not None and \
+        "psi" in initial else ""
     print(f"experiment {args.name!r} written to {args.out}/ "
-          f"({', '.join(f.name for f in files)})")
+          f"({', '.join(f.name for f in files)}){start}")
     return 0
 
 
@@ -64,7 +71,8 @@ def add_identify_parser(sub) -> None:
     p.add_argument("--structure", action="store_true",
                    help="after the staged fit, select the model's optional structural terms "
                    "(friction laws, cubic and one-sided cable, gyroscopic torque, linear "
-                   "thrust) the logs call for, by held-out BIC; writes structure.txt")
+                   "thrust, linear reaction) the logs call for, by held-out BIC; writes "
+                   "structure.txt")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.set_defaults(handler=_identify)

@@ -50,6 +50,7 @@ from twinrotor.identify.validation import (
     judge,
     lock_problems,
     scores,
+    stop_problems,
 )
 from twinrotor.parameters import Parameters
 
@@ -276,7 +277,8 @@ def _fit_stages(logs: list[Log], base: Parameters, free, holdout: bool) -> _Stag
         if not names:
             continue
         facts = run.setdefault(name, {})
-        facts["locks"] = [m for log in group for m in lock_problems(log)]
+        facts["locks"] = [m for log in group for m in (*lock_problems(log),
+                                                          *stop_problems(log))]
         if facts["locks"]:
             warnings.append(f"{name}: not fitted: {facts['locks'][0]}")
             continue

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twinrotor.identify.lumps import LUMPS
+from twinrotor.parameters import Parameters
 
 __all__ = [
     "ENCODER_RESOLUTION", "EXPERIMENTS", "Experiment", "experiment_config", "write_experiment",
@@ -162,8 +163,9 @@ EXPERIMENTS: dict[str, Experiment] = {
         Experiment("rotors", "staircases and random levels on both rotors in both directions, "
                    "beam locked: the motor and load coefficients of Eqs. 7-11",
                    "both", 60.0, _rotors, channels=("omega_m", "omega_t")),
-        Experiment("pitch-swing", "rotors off, the beam released from psi = -0.25 rad with yaw "
-                   "locked: gravity and pitch friction (relative to the inertia)",
+        Experiment("pitch-swing", "rotors off, the beam released 0.37 rad above where it hangs "
+                   "(psi = -0.25 rad on the paper's rig) with yaw locked: gravity and pitch "
+                   "friction (relative to the inertia)",
                    "phi", 60.0, _pitch_swing, {"psi": -0.25}, channels=("psi",)),
         Experiment("pitch-thrust", "slow main-rotor ramps in both directions, tail-rotor "
                    "levels, yaw locked: C_Tm+-, C_Rt and k_gt (relative to the inertia)",
@@ -186,13 +188,45 @@ EXPERIMENTS: dict[str, Experiment] = {
 }
 
 
-def experiment_config(experiment: Experiment) -> dict:
-    """The simulate config (as TOML tables) that plays ``experiment`` as a rig would log it."""
+SWING = 0.37  # rad, pitch-swing's release above the hanging beam (at -0.25 on the paper's)
+SWING_MARGIN = 0.1  # rad, the swing's lowest point at least this far inside the soft limit
+
+
+def start_angles(experiment: Experiment, hang: float | None = None) -> dict[str, float]:
+    """``[initial]`` of ``experiment`` on a beam that hangs at ``hang`` rad (None: the
+    paper's): the hanging experiments start there, and pitch-swing is released SWING above
+    it (towards level), or less, so that it swings back no further than SWING_MARGIN inside
+    the default soft pitch limit."""
+    from twinrotor.rig.settings import SOFT_MARGIN
+
+    initial = dict(experiment.initial)
+    if hang is None or "psi" not in initial:
+        return initial
+    p = Parameters()
+    low, high = p.psi_min + SOFT_MARGIN, p.psi_max - SOFT_MARGIN
+    if not (math.isfinite(hang) and low < hang < high):
+        raise ValueError(f"--hang {hang!r}: expected the pitch angle (rad) where the beam "
+                         f"hangs, within the soft limits [{low:g}, {high:g}] rad")
+    if experiment.name != "pitch-swing":
+        initial["psi"] = hang
+        return initial
+    toward = 1.0 if hang < 0.0 else -1.0  # release towards level; it swings back past hang
+    room = (hang - low if toward > 0 else high - hang) - SWING_MARGIN
+    if room < 0.1:
+        raise ValueError(f"--hang {hang!r}: a beam hanging {room + SWING_MARGIN:.3g} rad from "
+                         "the soft pitch limit leaves no room for pitch-swing's swing")
+    initial["psi"] = round(hang + toward * min(SWING, room), 4)
+    return initial
+
+
+def experiment_config(experiment: Experiment, hang: float | None = None) -> dict:
+    """The simulate config (as TOML tables) that plays ``experiment`` as a rig would log it,
+    on a beam that hangs at ``hang`` rad (None: the paper's, ``start_angles``)."""
     cfg = {
         "model": {"preset": "paper", "lock": experiment.lock, "parameters": {}},
         "simulation": {"duration": experiment.duration, "dt": experiment.dt,
                        "substeps": experiment.substeps, "seed": 1},
-        "initial": dict(experiment.initial),
+        "initial": start_angles(experiment, hang),
         "controller": experiment.controller or {"kind": "program", "file": "program.csv"},
         "sensors": {"resolution_psi": ENCODER_RESOLUTION, "resolution_phi": ENCODER_RESOLUTION,
                     "noise_omega": TACHO_NOISE},
@@ -203,9 +237,10 @@ def experiment_config(experiment: Experiment) -> dict:
     return cfg
 
 
-def write_experiment(name: str, folder) -> list:
+def write_experiment(name: str, folder, hang: float | None = None) -> list:
     """Write ``program.csv`` (open-loop experiments) and ``run.toml`` of experiment
-    ``name`` into ``folder``; the files written."""
+    ``name`` into ``folder``, for a beam that hangs at ``hang`` rad (None: the paper's
+    -0.62); the files written."""
     from pathlib import Path
 
     import tomli_w
@@ -227,5 +262,5 @@ def write_experiment(name: str, folder) -> list:
               f"# Determines: {', '.join(exp.lumps)}.\n"
               "# Point it at another plant by editing [model.parameters]; record the log with\n"
               "#   twinrotor simulate --config run.toml --out LOG\n")
-    run.write_text(header + tomli_w.dumps(experiment_config(exp)))
+    run.write_text(header + tomli_w.dumps(experiment_config(exp, hang)))
     return [*written, run]

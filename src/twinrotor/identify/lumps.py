@@ -41,6 +41,7 @@ the staged fit, and mapped back by the same rule:
 pitch     s_psi = f_spsi / M11             d_psi = f_qpsi / M11
 yaw       s_phi = f_sphi / M22             d_phi = f_qphi / M22
           k_c3 = C_c3 / M22              k_c2 = C_c2 / M22
+          k_rl = C_Rm_lin / M22
 rotors    b_m_pos, b_m_neg, b_t_pos,       k_gy (s/rad): ratios already
           b_t_neg (rad/s)
 ========  ==============================  ================================
@@ -105,6 +106,7 @@ TERM_LUMPS: dict[str, Lump] = {
         Lump("d_phi", "f_qphi / M22", "1/rad", "yaw"),
         Lump("k_c3", "C_c3 / M22", "1/(s^2 rad^2)", "yaw"),
         Lump("k_c2", "C_c2 / M22", "1/(s^2 rad)", "yaw"),
+        Lump("k_rl", "C_Rm_lin / M22", "1/(s rad)", "yaw"),
         Lump("k_gy", "k_gy", "s/rad", "coupled"),
         Lump("b_m_pos", "b_m_pos", "rad/s", "pitch-thrust"),
         Lump("b_m_neg", "b_m_neg", "rad/s", "pitch-thrust"),
@@ -126,6 +128,7 @@ _TORQUES = {
 _TERM_TORQUES = {
     "s_psi": ("f_spsi", "M11"), "d_psi": ("f_qpsi", "M11"), "s_phi": ("f_sphi", "M22"),
     "d_phi": ("f_qphi", "M22"), "k_c3": ("C_c3", "M22"), "k_c2": ("C_c2", "M22"),
+    "k_rl": ("C_Rm_lin", "M22"),
     "k_gy": ("k_gy", None),
     "b_m_pos": ("b_m_pos", None), "b_m_neg": ("b_m_neg", None),
     "b_t_pos": ("b_t_pos", None), "b_t_neg": ("b_t_neg", None),

@@ -78,6 +78,7 @@ TERM_ENTRIES: dict[str, tuple[str, ...]] = {
     "asymmetric_cable": ("C_c2",),
     "gyroscopic": ("k_gy",),
     "linear_thrust": ("b_m_pos", "b_m_neg", "b_t_pos", "b_t_neg"),
+    "linear_reaction": ("C_Rm_lin",),
 }
 # the paper's torque coefficients a term competes with (refitted alongside), by axis
 BASE_ENTRIES = {
@@ -85,7 +86,7 @@ BASE_ENTRIES = {
     1: ("C_c", "f_vphi", "f_cphi", "C_Tt_pos", "C_Tt_neg", "C_Rm_pos", "C_Rm_neg", "k_gm"),
 }
 NON_NEGATIVE = {"f_spsi", "f_sphi", "f_qpsi", "f_qphi", "b_m_pos", "b_m_neg", "b_t_pos",
-                "b_t_neg"}
+                "b_t_neg", "C_Rm_lin"}
 # an entry's probe step for its column (the torques are linear in each entry)
 _PROBE = 1.0
 

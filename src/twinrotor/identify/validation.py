@@ -13,8 +13,9 @@ offset, NRMSE does not.
 
 **Checks of the data.** The axes the experiment locks did not move by more than
 ``LOCK_TOLERANCE`` (a pinned beam reads the same count, give or take a few); a log
-whose locked axis moved is not fitted. Every lump of the stage is excited: its
-Cramér-Rao standard deviation (the inverse Fisher information J^T J of the residuals in
+whose locked axis moved is not fitted, nor is one whose run stopped before its end (the
+``reason`` of the ``timing.json`` beside it, a soft limit say). Every lump of the stage is
+excited: its Cramér-Rao standard deviation (the inverse Fisher information J^T J of the residuals in
 noise units, as if they were white) is at most ``EXCITATION`` of its value. No lump
 sits on the fit's bound (a factor ``fit.BOUND`` from its base value), where its
 interval means nothing.
@@ -26,8 +27,8 @@ instead by how far the identified model moves it, and must stay within
 
 **Verdict** of a stage:
 
-* ``failed``: a locked axis moved, or on some channel the held-out VAF is below
-  ``FAILED_VAF`` (or the simulation diverged);
+* ``failed``: a locked axis moved or a run stopped early, or on some channel the held-out
+  VAF is below ``FAILED_VAF`` (or the simulation diverged);
 * ``poor``: on some channel the held-out VAF is below ``GOOD_VAF`` or the NRMSE above
   ``GOOD_NRMSE``, or a lump is on its bound or not excited;
 * ``good``: none of these.
@@ -38,15 +39,27 @@ instead by how far the identified model moves it, and must stay within
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from twinrotor.identify.data import Log
 
 __all__ = [
-    "EXCITATION", "EXIT_POOR_FIT", "FAILED_VAF", "GOOD_NRMSE", "GOOD_VAF", "HOLDOUT_EVERY",
-    "HOLDOUT_WINDOW", "LOCK_TOLERANCE", "Verdict", "holdout_mask", "judge", "lock_problems",
+    "EXCITATION",
+    "EXIT_POOR_FIT",
+    "FAILED_VAF",
+    "GOOD_NRMSE",
+    "GOOD_VAF",
+    "HOLDOUT_EVERY",
+    "HOLDOUT_WINDOW",
+    "LOCK_TOLERANCE",
+    "Verdict",
+    "holdout_mask",
+    "judge",
+    "lock_problems",
     "scores",
+    "stop_problems",
 ]
 
 HOLDOUT_WINDOW = 3.0  # s, the held-out windows
@@ -114,6 +127,22 @@ def lock_problems(log: Log) -> list[str]:
     return out
 
 
+def stop_problems(log: Log) -> list[str]:
+    """A message if ``log`` is a run that stopped before its end (the ``reason`` of the
+    ``timing.json`` that ``twinrotor run`` writes beside it is not "completed")."""
+    import json
+
+    timing = Path(log.path).parent / "timing.json"
+    try:
+        reason = json.loads(timing.read_text()).get("reason", "completed")
+    except (OSError, ValueError, AttributeError):
+        return []
+    if reason == "completed":
+        return []
+    return [f"the run of {log.path} stopped after {log.duration:.3g} s ({reason}): it is "
+            "not the whole experiment; fix the cause and record it again"]
+
+
 @dataclass
 class Verdict:
     """A stage's verdict (``good``, ``poor`` or ``failed``), why, and what is likely
@@ -148,7 +177,8 @@ def judge(stage: str, rows: list[dict], locks: list[str], on_bound: dict[str, st
     excited (name -> Cramér-Rao std relative to its value, None: a zero Jacobian column)."""
     if locks:
         return Verdict(stage, "failed", list(locks),
-                       ["a pinned axis: the stage was not fitted, its lumps are held"])
+                       ["a log that is not the experiment (a pinned axis that moved, a run "
+                        "stopped early): the stage was not fitted, its lumps are held"])
     v = Verdict(stage, "good")
     for c in dict.fromkeys(k[:-6] for r in rows for k in r if k.endswith("_still")):
         moved = max(r[f"{c}_still"] for r in rows if f"{c}_still" in r)

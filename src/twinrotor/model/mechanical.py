@@ -17,9 +17,10 @@ README's accuracy section); adaptive solvers see it as a stiff corner and shrink
 step there. No smoothing is applied, so the model stays the paper's.
 
 Structural terms beyond the paper (``parameters.STRUCTURAL_TERMS``, docs/model.md): a
-Stribeck friction and a quadratic drag in F (``friction_torque``), a cubic cable in T
-(``cable_and_reaction_torque``), the gyroscopic torque on pitch (``gyroscopic_scale``,
-a factor on E11) and a linear part of the rotor loads Omega (``rotor_loads``). Each is
+Stribeck friction and a quadratic drag in F (``friction_torque``), a quadratic and a
+cubic cable and a reaction linear in omega_m in T (``cable_and_reaction_torque``), the
+gyroscopic torque on pitch (``gyroscopic_scale``, a factor on E11) and a linear part of
+the rotor loads Omega (``rotor_loads``). Each is
 written as an addend (or a factor 1 - 0) whose value is exactly zero (one) when its
 coefficients are zero, so with every term off each kernel returns the paper's value bit
 for bit. None calls a function (no exp or tanh): the batch's SIMD lanes stay vectorized.
@@ -125,15 +126,19 @@ def input_matrix(
 
 @leaf_kernel
 def cable_and_reaction_torque(
-    c: float, phi: float, domega_m: float, domega_t: float, p
+    c: float, phi: float, omega_m: float, domega_m: float, domega_t: float, p
 ) -> tuple[float, float]:
-    """T(q, omega_dot) of Eq. 53 in N m: cable spring minus the rotor reaction torques.
+    """T(q, omega, omega_dot) of Eq. 53 in N m: cable spring minus the rotor reaction
+    torques.
 
-    The cable is C_c d + C_c2 d^2 + C_c3 d^3, d = phi - phi_0 (the quadratic and cubic
-    terms are structural, zero by default)."""
+    The cable is C_c d + C_c2 d^2 + C_c3 d^3, d = phi - phi_0; C_Rm_lin omega_m cos psi is
+    a reaction of the main rotor on the yaw linear in its speed (the paper's, C_Rm
+    Omega_m cos psi, is in E(q) Omega). The quadratic and cubic cable and the linear
+    reaction are structural terms, zero by default."""
     t_psi = -p[P.k_gt] * domega_t
     d = phi - p[P.phi_0]
-    t_phi = p[P.C_c] * d + (p[P.C_c2] + p[P.C_c3] * d) * d * d - p[P.k_gm] * domega_m * c
+    t_phi = (p[P.C_c] * d + (p[P.C_c2] + p[P.C_c3] * d) * d * d
+             + (p[P.C_Rm_lin] * omega_m - p[P.k_gm] * domega_m) * c)
     return t_psi, t_phi
 
 

@@ -77,7 +77,7 @@ def _eq45_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_
     om_m, om_t = rotor_loads(w_m, w_t, p)
     c11, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
     f_psi, f_phi = friction_torque(dpsi, dphi, p)
-    t_psi, t_phi = cable_and_reaction_torque(c, phi, dw_m, dw_t, p)
+    t_psi, t_phi = cable_and_reaction_torque(c, phi, w_m, dw_m, dw_t, p)
     r_psi = (
         e11 * om_m + e12 * om_t - (c11 * dpsi + c12 * dphi)
         - gravity_torque(s, c, p) - f_psi - t_psi + tau_psi

@@ -91,13 +91,15 @@ def friction_vector(dq: np.ndarray, params: ParamsLike = None) -> np.ndarray:
     return np.array(_mech.friction_torque(dpsi, dphi, as_parameter_vector(params)))
 
 
-def torque_vector(q: np.ndarray, domega: np.ndarray, params: ParamsLike = None) -> np.ndarray:
-    """T(q, omega_dot) of Eq. 53 (N m): cable torque minus the rotor reaction torques."""
+def torque_vector(q: np.ndarray, domega: np.ndarray, params: ParamsLike = None,
+                  omega_m: float = 0.0) -> np.ndarray:
+    """T(q, omega, omega_dot) of Eq. 53 (N m): cable torque minus the rotor reaction
+    torques; ``omega_m`` (rad/s) matters only with the structural linear reaction."""
     psi, phi = as_vector(q, ("psi", "phi"), "q")
     dw = as_vector(domega, ("domega_m", "domega_t"), "domega")
     return np.array(
         _mech.cable_and_reaction_torque(
-            math.cos(psi), phi, dw[0], dw[1], as_parameter_vector(params)
+            math.cos(psi), phi, float(omega_m), dw[0], dw[1], as_parameter_vector(params)
         )
     )
 

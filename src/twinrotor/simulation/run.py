@@ -94,8 +94,8 @@ def resolve_config(
     elif isinstance(config, dict):
         config = from_dict(config)
     elif not isinstance(config, SimulationConfig):
-        raise ConfigError("config must be a SimulationConfig, a TOML file's path or a dict "
-                          f"of tables, got {short_repr(config)}")
+        raise ConfigError("config must be a SimulationConfig, a TOML file's path (or a list "
+                          f"of them) or a dict of tables, got {short_repr(config)}")
     if duration is not None or dt is not None or preset is not None:
         config = config.replace(duration=duration, dt=dt, preset=preset)
     return config
