@@ -40,6 +40,10 @@ def test_a_table_of_another_kind_replaces_the_earlier_one_whole() -> None:
     assert merge_tables(base, {"controller": {"kind": "pid"}}) == {"controller": {"kind": "pid"}}
     same = merge_tables(base, {"controller": {"kind": "lqr", "r": [2.0]}})
     assert same == {"controller": {"kind": "lqr", "q": [1.0], "r": [2.0]}}
+    model = {"controller": {"preset": "paper", "parameters": {"C_c": 0.02}}}  # no kind
+    assert merge_tables(model, base) == {"controller": {"preset": "paper", "kind": "lqr",
+                                                        "parameters": {"C_c": 0.02},
+                                                        "q": [1.0]}}
 
 
 def test_a_shipped_controller_takes_the_identified_model_of_a_later_file(tmp_path) -> None:
@@ -59,8 +63,10 @@ def test_a_shipped_controller_takes_the_identified_model_of_a_later_file(tmp_pat
     # the order decides: the last file's horizon wins
     off = _write(tmp_path / "off.toml", "[controller.predictive]\nhorizon = 0.0\n")
     assert load_config([ROBUST, off]).controller.horizon == 0.0
-    lqr = load_config([off, ROBUST.replace("cascade-robust", "lqr")])  # lqr's kind: whole
-    assert type(lqr.controller).__name__ == "LqrController"
+    # a table without a kind merges into a later one of any kind: a key the later kind
+    # does not have is an error, not silently dropped
+    with pytest.raises(ConfigError, match="predictive"):
+        load_config([off, ROBUST.replace("cascade-robust", "lqr")])
 
 
 def test_an_error_names_the_files_and_the_key(tmp_path) -> None:

@@ -358,16 +358,19 @@ def config_paths(paths: ConfigPaths | None) -> list[Path]:
 
 def merge_tables(base: dict[str, Any], layer: dict[str, Any]) -> dict[str, Any]:
     """``layer`` laid over ``base``: its keys win and its sub-tables merge into ``base``'s,
-    except a table that names another ``kind`` (a controller, an estimator, a reference
-    of another kind), which replaces the earlier one whole."""
+    except a table whose ``kind`` differs from the earlier table's own (a controller, an
+    estimator, a reference of another kind), which replaces it whole. A table without a
+    ``kind`` merges (an identified model's ``preset`` and ``parameters`` are any
+    controller's)."""
     out = dict(base)
     for key, value in layer.items():
         old = out.get(key)
-        if (isinstance(value, dict) and isinstance(old, dict)
-                and value.get("kind", old.get("kind")) == old.get("kind")):
-            out[key] = merge_tables(old, value)
-        else:
+        if not (isinstance(value, dict) and isinstance(old, dict)):
             out[key] = value
+        elif "kind" in value and "kind" in old and value["kind"] != old["kind"]:
+            out[key] = value
+        else:
+            out[key] = merge_tables(old, value)
     return out
 
 
