@@ -187,13 +187,16 @@ def test_study_files_use_the_tuning_of_the_controller_config(study) -> None:
 def test_reaction_zero_is_the_positive_root_of_det_b() -> None:
     # det([E 2|omega| + K s]) built from the parameters by hand (Eqs. 48, 53), its
     # quadratic from three samples, and numpy's roots: the positive one is the kernel's z.
-    p = Parameters()
-    for psi, om_m, om_t in [(0.6, 260.0, 150.0), (0.3, 50.0, 85.0), (0.4, -60.0, -40.0)]:
+    # A structural reaction linear in omega_m adds its -C_Rm_lin cos psi to B0_21.
+    cases = [(0.6, 260.0, 150.0), (0.3, 50.0, 85.0), (0.4, -60.0, -40.0)]
+    for p, (psi, om_m, om_t) in [(q, x) for q in (Parameters(),
+                                                  Parameters(C_Rm_lin=1.2e-4)) for x in cases]:
         c = np.cos(psi)
         e = np.array([[(p.C_Tm_pos if om_m >= 0 else p.C_Tm_neg) * p.l_m, -p.C_Rt],
                       [-(p.C_Rm_pos if om_m >= 0 else p.C_Rm_neg) * c,
                        (p.C_Tt_pos if om_t >= 0 else p.C_Tt_neg) * p.l_t * c]])  # fmt: skip
         b0 = e @ np.diag([2 * abs(om_m), 2 * abs(om_t)])
+        b0[1, 0] -= p.C_Rm_lin * c
         k = np.array([[0.0, p.k_gt], [p.k_gm * c, 0.0]])
         s = np.array([0.0, 1.0, 2.0])
         dets = [np.linalg.det(b0 + k * si) for si in s]
@@ -203,7 +206,7 @@ def test_reaction_zero_is_the_positive_root_of_det_b() -> None:
         assert R.reaction_zero(psi, om_m, om_t, p.to_vector()) == pytest.approx(expect[0],
                                                                                 rel=1e-6)
     # without reaction torques there is no such zero
-    free = p.with_overrides(k_gm=0.0).to_vector()
+    free = Parameters(k_gm=0.0).to_vector()
     assert R.reaction_zero(0.3, 50.0, 85.0, free) == np.inf
 
 

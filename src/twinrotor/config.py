@@ -365,12 +365,9 @@ def merge_tables(base: dict[str, Any], layer: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for key, value in layer.items():
         old = out.get(key)
-        if not (isinstance(value, dict) and isinstance(old, dict)):
-            out[key] = value
-        elif "kind" in value and "kind" in old and value["kind"] != old["kind"]:
-            out[key] = value
-        else:
-            out[key] = merge_tables(old, value)
+        tables = isinstance(value, dict) and isinstance(old, dict)
+        other_kind = tables and "kind" in value and "kind" in old and value["kind"] != old["kind"]
+        out[key] = merge_tables(old, value) if tables and not other_kind else value
     return out
 
 

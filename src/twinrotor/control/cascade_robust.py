@@ -315,7 +315,8 @@ def reaction_zero(psi: float, om_m: float, om_t: float, p) -> float:
     """The right-half-plane zero of the rotor reaction torques (reaction-zero schedule), rad/s.
 
     Linearized at rotor speeds (om_m, om_t), the torque of a rotor-speed change is
-    B(s) dw = [B0 + K s] dw, B0 = E(q) diag(2|omega_m|, 2|omega_t|) (Eq. 48) and
+    B(s) dw = [B0 + K s] dw, B0 = E(q) diag(2|omega_m|, 2|omega_t|) (Eq. 48; B0_21 with
+    the structural linear reaction's -C_Rm_lin cos psi) and
     K = [[0, k_gt], [k_gm cos psi, 0]] (Eq. 53): det B(s) = det B0 - b s - k_gt k_gm cos psi
     s^2 with b = B0_12 k_gm cos psi + B0_21 k_gt, whose positive root is returned (inf when
     k_gt k_gm cos psi <= 0: no such zero). It falls as sqrt(|omega_m| |omega_t|).
@@ -325,7 +326,7 @@ def reaction_zero(psi: float, om_m: float, om_t: float, p) -> float:
     # dOmega/domega = 2 |omega| + b (the linear rotor loads, zero by default)
     dl_m = 2.0 * abs(om_m) + (p[P.b_m_pos] if om_m >= 0.0 else p[P.b_m_neg])
     dl_t = 2.0 * abs(om_t) + (p[P.b_t_pos] if om_t >= 0.0 else p[P.b_t_neg])
-    b11, b21 = dl_m * e11, dl_m * e21
+    b11, b21 = dl_m * e11, dl_m * e21 - p[P.C_Rm_lin] * c
     b12, b22 = dl_t * e12, dl_t * e22
     k12, k21 = p[P.k_gt], p[P.k_gm] * c
     cc = k12 * k21
