@@ -18,6 +18,7 @@ from twinrotor.identify import structure
 from twinrotor.identify.data import read_log
 from twinrotor.identify.fit import BOUND
 from twinrotor.identify.lumps import TERM_LUMPS, apply_lumps, lumps_of, term_lumps_of
+from twinrotor.parameters import STRUCTURAL_TERMS
 from twinrotor.simulation.batch import simulate_batch
 
 EXPERIMENTS = ("pitch-swing", "pitch-thrust", "yaw", "coupled")
@@ -32,8 +33,20 @@ def choices(tmp_path_factory):
         p = PAPER if name == "paper" else rig(name)
         folder = tmp_path_factory.mktemp(name)
         logs = [read_log(record(e, p, folder, 3)) for e in EXPERIMENTS]
-        out[name] = (logs, structure.select_structure(logs, PAPER))
+        out[name] = (logs, structure.select_structure(logs, PAPER, ALL_TERMS))
     return out
+
+
+ALL_TERMS = tuple(STRUCTURAL_TERMS)  # the default candidates and those offered only
+
+
+def test_the_default_candidates_leave_out_the_terms_offered_only_when_named(choices) -> None:
+    logs, _ = choices["all_terms"]
+    assert "linear_reaction" in structure.OFFERED_ONLY
+    assert set(structure.DEFAULT_CANDIDATES) == set(ALL_TERMS) - {"linear_reaction"}
+    choice = structure.select_structure(logs, PAPER)
+    assert "linear_reaction" not in choice.decisions
+    assert "linear_reaction" not in choice.params.active_terms
 
 
 def test_the_paper_plant_keeps_no_term(choices) -> None:
@@ -153,7 +166,7 @@ def test_identify_refits_with_the_kept_terms_and_uses_them_where_they_validate_b
     from twinrotor.identify.core import _merit
 
     logs, _ = choices["all_terms"]
-    plain, grown = identify(logs), identify(logs, structure=True)
+    plain, grown = identify(logs), identify(logs, structure=ALL_TERMS)
     assert grown.structure.used and "used" in grown.structure.note
     assert set(grown.params.active_terms) == set(grown.structure.kept)
     assert _merit(grown.verdicts, grown.quality) < _merit(plain.verdicts, plain.quality)

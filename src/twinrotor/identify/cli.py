@@ -48,6 +48,22 @@ def _experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _structure(args: argparse.Namespace) -> bool | list[str]:
+    """``--structure``, or the candidate terms of ``--terms``."""
+    from twinrotor.parameters import STRUCTURAL_TERMS
+
+    if args.terms is None:
+        return args.structure
+    if not args.structure:
+        raise ValueError("--terms names the candidates of --structure; give both")
+    names = [t.strip() for t in args.terms.split(",") if t.strip()]
+    unknown = [t for t in names if t not in STRUCTURAL_TERMS]
+    if unknown or not names:
+        raise ValueError(f"--terms {args.terms!r}: unknown term {unknown[0] if unknown else ''!r}"
+                         f" (known: {', '.join(STRUCTURAL_TERMS)})")
+    return names
+
+
 def add_identify_parser(sub) -> None:
     p = sub.add_parser("identify", help="fit the model's lumped coefficients to rig logs",
                        description="Staged simulation-error fit of the lumped coefficients, "
@@ -73,6 +89,9 @@ def add_identify_parser(sub) -> None:
                    "(friction laws, cubic and one-sided cable, gyroscopic torque, linear "
                    "thrust, linear reaction) the logs call for, by held-out BIC; writes "
                    "structure.txt")
+    p.add_argument("--terms", metavar="NAME,...",
+                   help="with --structure: the candidate terms, comma-separated (default: "
+                   "every term but linear_reaction, which is offered only when named)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.set_defaults(handler=_identify)
@@ -93,7 +112,7 @@ def _identify(args: argparse.Namespace) -> int:
     base = Parameters.from_toml(args.base) if args.base else None
     free = None if args.free is None else [n.strip() for n in args.free.split(",") if n.strip()]
     result = identify(args.data, base=base, free=free, validate=args.validate,
-                      experiment=args.experiment, structure=args.structure)
+                      experiment=args.experiment, structure=_structure(args))
     model = result.good or args.accept_poor_fit
     with atomic_folder(args.out, command="identify", overwrite=args.overwrite,
                        inputs=inputs) as stage:

@@ -318,7 +318,7 @@ def _fit_stages(logs: list[Log], base: Parameters, free, holdout: bool) -> _Stag
 def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None,
              free: Sequence[str] | None = None, validate: Sequence[str | Path | Log] = (),
              experiment: str | None = None, holdout: bool = True,
-             structure: bool = False) -> IdentificationResult:
+             structure: bool | Sequence[str] = False) -> IdentificationResult:
     """Fit the lumped coefficients of the model to the logs ``data`` (see module doc).
 
     ``base`` is the starting parameter set (default: the ``paper`` preset); ``free``
@@ -330,7 +330,9 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
     (``identify.structure``), fits every stage again with the kept terms added to the
     staged fit's set, and returns that model if it validates better on the held-out data
     (fewer stages not good, then a lower mean held-out NRMSE), else the staged fit; the
-    comparison is in ``result.structure.note``.
+    comparison is in ``result.structure.note``. A list of term names (of
+    ``parameters.STRUCTURAL_TERMS``) selects among those instead of the default
+    candidates (``structure.DEFAULT_CANDIDATES``).
     """
     base = Parameters() if base is None else base
     if free is not None:
@@ -353,7 +355,8 @@ def identify(data: Sequence[str | Path | Log], *, base: Parameters | None = None
     params = apply_lumps(base, fitted.current)
     quality = _quality(params, logs, checks, holdout)
     verdicts = _verdicts(fitted.run, quality)
-    choice = select_structure(logs, params) if structure else None
+    candidates = None if isinstance(structure, bool) else tuple(structure)
+    choice = select_structure(logs, params, candidates) if structure else None
     if choice is not None and choice.kept:
         # the kept terms on the staged set, every stage fitted again with them (the
         # simulation error, not the equation error), and the model that validates better

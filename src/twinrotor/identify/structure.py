@@ -230,11 +230,21 @@ def _bic(rss: float, n: int, k: int) -> float:
     return n * math.log(max(rss, 1e-300) / n) + k * math.log(n)
 
 
+# Terms offered only when asked for (``candidates``, ``identify --terms``): on the
+# Feedback-form rig of tests/foreign_rigs.py the linear reaction was selected and improved
+# the coupled stage's held-out yaw VAF from 8 % to 52 %, but cascade-robust built on the
+# grown model held the rig's yaw within 33 mrad after 20 s instead of 0.8 mrad
+# (docs/identification.md, "On a rig that is not this model").
+OFFERED_ONLY = ("linear_reaction",)
+DEFAULT_CANDIDATES = tuple(t for t in STRUCTURAL_TERMS if t not in OFFERED_ONLY)
+
+
 def select_structure(logs: list[Log], base: Parameters,
                      candidates: tuple[str, ...] | None = None) -> StructureChoice:
     """Forward selection of the structural terms the logs call for (module docstring),
-    starting from ``base`` (the staged fit's parameter set)."""
-    candidates = tuple(STRUCTURAL_TERMS) if candidates is None else candidates
+    starting from ``base`` (the staged fit's parameter set), among ``candidates``
+    (default ``DEFAULT_CANDIDATES``: every term but those ``OFFERED_ONLY``)."""
+    candidates = DEFAULT_CANDIDATES if candidates is None else tuple(candidates)
     unknown = [c for c in candidates if c not in STRUCTURAL_TERMS]
     if unknown:
         raise ValueError(f"unknown structural term {unknown[0]!r} "
