@@ -22,7 +22,7 @@ goes through its command line, as a rig user would:
    from the server's true state.
 
     PYTHONPATH=src python benchmarks/foreign_rig.py [--variant NAME] [--work DIR]
-        [--skip-closed-loop] [--no-structure] [--reuse-logs] [--reuse-id]
+        [--skip-closed-loop] [--no-structure] [--terms all] [--reuse-logs] [--reuse-id]
 
 Prints one table and writes ``benchmarks/results/foreign_rig_<variant>.json``.
 """
@@ -46,6 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SERVER = ROOT / "tests" / "foreign_rigs.py"
 sys.path.insert(0, str(SERVER.parent))
 from foreign_rigs import VARIANTS  # noqa: E402
+from twinrotor.parameters import STRUCTURAL_TERMS  # noqa: E402
 
 EXPERIMENTS = ("rotors", "pitch-swing", "pitch-thrust", "yaw", "yaw-free", "coupled")
 RIG_TABLE = """
@@ -152,11 +153,13 @@ def parse_verdicts(folder: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def identify(work: Path, *, accept: bool, out: str, structure: bool = True) -> dict:
+def identify(work: Path, *, accept: bool, out: str, structure: bool = True,
+             terms: str | None = None) -> dict:
     logs = sorted(str(p) for p in (work / "logs").glob("*/trajectory.csv")
                   if not p.parent.name.startswith("law"))
     args = ["identify", "--data", *logs, "--out", str(work / out), "--no-plots",
-            "--overwrite", *(["--structure"] if structure else [])]
+            "--overwrite", *(["--structure"] if structure else []),
+            *(["--terms", terms] if structure and terms else [])]
     if accept:
         args.append("--accept-poor-fit")
     code, outp, err, secs = sh(args, timeout=2400, cwd=work)
@@ -243,6 +246,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--no-structure", action="store_true",
                     help="identify without --structure (the staged fit's model)")
+    ap.add_argument("--terms", help="identify --structure --terms NAMES (or 'all': every "
+                    "structural term, those offered only when named too)")
     ap.add_argument("--reuse-logs", action="store_true",
                     help="keep the logs already in --work (skip recording)")
     ap.add_argument("--reuse-id", action="store_true",
@@ -263,7 +268,8 @@ def main(argv=None) -> int:
         result["runs"] = "reused"
     else:
         result["runs"] = record_experiments(work, a.variant, hang)
-    tag = "-nostructure" if a.no_structure else ""
+    terms = ",".join(STRUCTURAL_TERMS) if a.terms == "all" else a.terms
+    tag = "-nostructure" if a.no_structure else ("-terms" if terms else "")
     id_dir = "id" + tag
     result["structure"] = not a.no_structure
     out = ROOT / "benchmarks" / "results" / f"foreign_rig_{a.variant}{tag.replace('-', '_')}.json"
@@ -276,13 +282,15 @@ def main(argv=None) -> int:
             result["closed_loop"] = before["closed_loop"]
     else:
         print("identify" + ("" if tag else " --structure"), flush=True)
-        ident = identify(work, accept=False, out=id_dir, structure=not tag)
+        ident = identify(work, accept=False, out=id_dir, structure=not a.no_structure,
+                         terms=terms)
         print(f"  exit {ident['code']} in {ident['seconds']} s", flush=True)
     result["identify"] = ident
     identified = work / id_dir / "identified.toml"
     if not ident["identified"] and not a.reuse_id:
         print("identify --accept-poor-fit", flush=True)
-        acc = identify(work, accept=True, out=id_dir + "-accepted", structure=not tag)
+        acc = identify(work, accept=True, out=id_dir + "-accepted",
+                       structure=not a.no_structure, terms=terms)
         result["identify_accepted"] = {k: acc[k] for k in ("code", "seconds", "identified")}
     if not identified.exists():
         identified = work / (id_dir + "-accepted") / "identified.toml"

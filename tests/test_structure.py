@@ -171,3 +171,16 @@ def test_identify_refits_with_the_kept_terms_and_uses_them_where_they_validate_b
     assert set(grown.params.active_terms) == set(grown.structure.kept)
     assert _merit(grown.verdicts, grown.quality) < _merit(plain.verdicts, plain.quality)
     assert grown.params.C_c3 == pytest.approx(rig("all_terms").C_c3, rel=0.1)
+
+
+def test_identify_terms_names_the_candidates_and_refuses_unknown_ones(tmp_path,
+                                                                       capsys) -> None:
+    from twinrotor.cli import main
+
+    out = tmp_path / "id"
+    base = ["identify", "--data", str(tmp_path / "none.csv"), "--out", str(out)]
+    assert main([*base, "--structure", "--terms", "linear_reaction,cable"]) == 2
+    assert "unknown term 'cable'" in capsys.readouterr().err
+    assert main([*base, "--terms", "linear_reaction"]) == 2
+    assert "give both" in capsys.readouterr().err
+    assert not out.exists()
