@@ -232,8 +232,8 @@ def _bic(rss: float, n: int, k: int) -> float:
 
 # Terms offered only when asked for (``candidates``, ``identify --terms``): on the
 # Feedback-form rig of tests/foreign_rigs.py the linear reaction was selected and improved
-# the coupled stage's held-out yaw VAF from 8 % to 52 %, but cascade-robust built on the
-# grown model held the rig's yaw within 33 mrad after 20 s instead of 0.8 mrad
+# the coupled stage's held-out yaw VAF from 25 % to 52 %, but cascade-robust built on the
+# grown model held the rig's yaw within 10.4 mrad after 20 s instead of 5.7 mrad
 # (docs/identification.md, "On a rig that is not this model").
 OFFERED_ONLY = ("linear_reaction",)
 DEFAULT_CANDIDATES = tuple(t for t in STRUCTURAL_TERMS if t not in OFFERED_ONLY)
