@@ -39,6 +39,20 @@ class RealTimeSim(SimRig):
     lockstep = False
 
 
+class SlowSim(RealTimeSim):
+    """As RealTimeSim, with each command from the 7900th on costing 0.5 ms of wall time:
+    the loop's wall time after the hand-over (8 s) then outlasts a plan's, whatever this
+    machine's speed."""
+
+    writes = 0
+
+    def write(self, u_m: float, u_t: float) -> None:
+        self.writes += 1
+        if self.writes >= 7900:
+            time.sleep(0.0005)
+        super().write(u_m, u_t)
+
+
 class AtOnce:
     """An executor that runs each job when it is submitted (the worker infinitely fast)."""
 
@@ -60,9 +74,9 @@ def fake_time(monkeypatch):
     monkeypatch.setattr(runner, "time", FakeClock())
 
 
-def _rig_run(cfg_dict, tmp_path):
+def _rig_run(cfg_dict, tmp_path, rig=RealTimeSim):
     cfg = from_dict(cfg_dict)
-    report = run(RealTimeSim(cfg), cfg, rig_settings({}, cfg.params, DT), tmp_path / "out")
+    report = run(rig(cfg), cfg, rig_settings({}, cfg.params, DT), tmp_path / "out")
     log = np.genfromtxt(tmp_path / "out" / "trajectory.csv", delimiter=",", names=True)
     return report, log
 
@@ -85,8 +99,9 @@ def test_the_plans_computed_beside_the_loop_are_the_simulations(tmp_path, fake_t
 def test_a_real_worker_never_holds_the_loop(tmp_path, fake_time, monkeypatch):
     """The worker is a real thread, made to take at least 50 ms of wall time a plan (a plan
     alone takes about 10 ms, and a busy machine can let the worker finish one while the
-    loop waits for the CPU); the loop, on a clock where a period costs nothing, goes on
-    and adopts each plan when it has arrived, late: counted."""
+    loop waits for the CPU); the loop, on a clock where a period costs nothing (but
+    ``SlowSim``'s wall time, so that the periods after the hand-over outlast a plan on a
+    fast machine too), goes on and adopts each plan when it has arrived, late: counted."""
     compute = planner.Planner._compute
 
     def slow_compute(self, state):
@@ -94,7 +109,7 @@ def test_a_real_worker_never_holds_the_loop(tmp_path, fake_time, monkeypatch):
         return compute(self, state)
 
     monkeypatch.setattr(planner.Planner, "_compute", slow_compute)
-    report, log = _rig_run(config(0.001, duration=8.5), tmp_path)
+    report, log = _rig_run(config(0.001, duration=8.5), tmp_path, SlowSim)
     pred = report["predictive"]
     assert report["reason"] == "completed" and pred["plans"] >= 1
     assert pred["plans_late"] == pred["plans"] and pred["plan_time_max_s"] > 0.0
