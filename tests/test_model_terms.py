@@ -204,12 +204,17 @@ def test_asymmetric_cable_holds_a_constant_torque_at_the_root_of_its_quadratic(t
     assert abs(rows[-1, 1] - p.phi_0 - tau / p.C_c) > 0.05  # the linear cable: elsewhere
 
 
-def test_the_cubic_cable_stores_the_energy_of_its_potential() -> None:
-    """No friction, input or reaction torques (rotors at rest): T + V + C_c d^2/2 +
-    C_c3 d^4/4 is conserved (Eqs. 27-28 with the cable's potential, d = phi - phi_0); with
-    the quartic part left out it is not."""
+@pytest.mark.parametrize(("cable", "potential"), [
+    ({"C_c3": 0.05}, lambda p, d: 0.25 * p.C_c3 * d**4),
+    ({"C_c2": 0.02}, lambda p, d: p.C_c2 * d**3 / 3),
+], ids=["cubic", "asymmetric"])
+def test_a_nonlinear_cable_stores_the_energy_of_its_potential(cable, potential) -> None:
+    """No friction, input or reaction torques (rotors at rest): T + V + C_c d^2/2 plus the
+    term's potential (C_c3 d^4/4 for the cubic cable, C_c2 d^3/3 for the one-sided one) is
+    conserved (Eqs. 27-28 with the cable's potential, d = phi - phi_0); with the term's
+    potential left out it is not."""
     zero = dict.fromkeys(("f_vpsi", "f_cpsi", "f_vphi", "f_cphi", "k_gt", "k_gm"), 0.0)
-    p = PAPER.with_overrides(**zero, C_c3=0.05, phi_0=0.2)
+    p = PAPER.with_overrides(**zero, **cable, phi_0=0.2)
     out, bounds, finite = integrate(p, [-0.6, 0.0, 0.2, 1.0, 0.0, 0.0], duration=5.0)
     assert finite and p.psi_min + 0.05 < bounds[0] and bounds[1] < p.psi_max - 0.05
     assert p.phi_min < bounds[2] and bounds[3] < p.phi_max  # no stop was hit
@@ -217,24 +222,7 @@ def test_the_cubic_cable_stores_the_energy_of_its_potential() -> None:
     d = phi - p.phi_0
     quadratic = (kinetic_energy(p, psi, dpsi, dphi) + potential_energy(p, psi)
                  + 0.5 * p.C_c * d**2)
-    total = quadratic + 0.25 * p.C_c3 * d**4
-    assert np.max(np.abs(total - total[0])) / abs(total[0]) < 1e-8
-    assert np.max(np.abs(quadratic - quadratic[0])) / abs(total[0]) > 1e-3
-
-
-def test_the_asymmetric_cable_stores_the_energy_of_its_potential() -> None:
-    """As above with the one-sided cable: T + V + C_c d^2/2 + C_c2 d^3/3 is conserved; with
-    the cubic part of the potential left out it is not."""
-    zero = dict.fromkeys(("f_vpsi", "f_cpsi", "f_vphi", "f_cphi", "k_gt", "k_gm"), 0.0)
-    p = PAPER.with_overrides(**zero, C_c2=0.02, phi_0=0.2)
-    out, bounds, finite = integrate(p, [-0.6, 0.0, 0.2, 1.0, 0.0, 0.0], duration=5.0)
-    assert finite and p.psi_min + 0.05 < bounds[0] and bounds[1] < p.psi_max - 0.05
-    assert p.phi_min < bounds[2] and bounds[3] < p.phi_max  # no stop was hit
-    psi, phi, dpsi, dphi = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
-    d = phi - p.phi_0
-    quadratic = (kinetic_energy(p, psi, dpsi, dphi) + potential_energy(p, psi)
-                 + 0.5 * p.C_c * d**2)
-    total = quadratic + p.C_c2 * d**3 / 3
+    total = quadratic + potential(p, d)
     assert np.max(np.abs(total - total[0])) / abs(total[0]) < 1e-8
     assert np.max(np.abs(quadratic - quadratic[0])) / abs(total[0]) > 1e-3
 

@@ -14,7 +14,7 @@ is an error.
 Every stage fits its logs without their held-out samples; the identified model is then
 scored on those samples and on the ``validate`` logs, and each stage gets a verdict
 (``validation``: good, poor or failed). A stage whose logs moved on an axis the
-experiment locks is not fitted (failed).
+experiment locks, or whose run stopped before its end, is not fitted (failed).
 """
 
 from __future__ import annotations
@@ -222,7 +222,7 @@ def _verdicts(stages: dict[str, dict], quality: list[dict]) -> list[Verdict]:
         fit = facts.get("fit")
         unexcited: dict[str, float | None] = dict.fromkeys(facts.get("zero", ()))
         unexcited |= fit.unexcited if fit is not None else {}
-        out.append(judge(name, rows, facts.get("locks", []),
+        out.append(judge(name, rows, facts.get("refused", []),
                          fit.on_bound if fit is not None else {}, unexcited, FIT_BOUND))
     return out
 
@@ -254,7 +254,7 @@ class _Stages:
     stages: list[StageFit]
     warnings: list[str]
     combined: dict[str, float]
-    run: dict[str, dict]  # stage: {"locks": [...], "zero": [...], "fit": StageFit}
+    run: dict[str, dict]  # stage: {"refused": [...], "zero": [...], "fit": StageFit}
 
 
 def _fit_stages(logs: list[Log], base: Parameters, free, holdout: bool) -> _Stages:
@@ -266,7 +266,7 @@ def _fit_stages(logs: list[Log], base: Parameters, free, holdout: bool) -> _Stag
     stages: list[StageFit] = []
     std: dict[str, float] = {}
     combined: dict[str, float] = {}
-    run: dict[str, dict] = {}  # stage: {"locks": [...], "zero": [...], "fit": StageFit}
+    run: dict[str, dict] = {}  # stage: {"refused": [...], "zero": [...], "fit": StageFit}
     for name, exp in EXPERIMENTS.items():
         if exp.fit_stage != name:
             continue  # its logs join another stage (yaw-free: yaw)
@@ -277,10 +277,10 @@ def _fit_stages(logs: list[Log], base: Parameters, free, holdout: bool) -> _Stag
         if not names:
             continue
         facts = run.setdefault(name, {})
-        facts["locks"] = [m for log in group for m in (*lock_problems(log),
-                                                          *stop_problems(log))]
-        if facts["locks"]:
-            warnings.append(f"{name}: not fitted: {facts['locks'][0]}")
+        facts["refused"] = [m for log in group for m in (*lock_problems(log),
+                                                            *stop_problems(log))]
+        if facts["refused"]:
+            warnings.append(f"{name}: not fitted: {facts['refused'][0]}")
             continue
         ok = determined(group, base, current, names, holdout)
         missing = [n for n in names if n not in ok]

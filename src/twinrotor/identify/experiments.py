@@ -197,13 +197,13 @@ def start_angles(experiment: Experiment, hang: float | None = None) -> dict[str,
     paper's): the hanging experiments start there, and pitch-swing is released SWING above
     it (towards level), or less, so that it swings back no further than SWING_MARGIN inside
     the default soft pitch limit."""
-    from twinrotor.rig.settings import SOFT_MARGIN
+    from twinrotor.rig.settings import rig_settings
 
     initial = dict(experiment.initial)
     if hang is None or "psi" not in initial:
         return initial
-    p = Parameters()
-    low, high = p.psi_min + SOFT_MARGIN, p.psi_max - SOFT_MARGIN
+    soft = rig_settings({}, Parameters())  # the default soft limits of the paper's rig
+    low, high = soft.psi_min, soft.psi_max
     if not (math.isfinite(hang) and low < hang < high):
         raise ValueError(f"--hang {hang!r}: expected the pitch angle (rad) where the beam "
                          f"hangs, within the soft limits [{low:g}, {high:g}] rad")

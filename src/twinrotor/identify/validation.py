@@ -169,14 +169,15 @@ def _worse(a: str, b: str) -> str:
     return max(a, b, key=order.index)
 
 
-def judge(stage: str, rows: list[dict], locks: list[str], on_bound: dict[str, str],
+def judge(stage: str, rows: list[dict], refused: list[str], on_bound: dict[str, str],
           unexcited: dict[str, float | None], bound: float) -> Verdict:
     """The verdict of ``stage`` (module docstring) from its validation ``rows`` (quality
-    rows with ``{channel}_vaf`` and ``{channel}_nrmse``), the locked axes that moved
-    (``locks``), the lumps on a bound (name -> "lower" or "upper") and the lumps not
-    excited (name -> Cramér-Rao std relative to its value, None: a zero Jacobian column)."""
-    if locks:
-        return Verdict(stage, "failed", list(locks),
+    rows with ``{channel}_vaf`` and ``{channel}_nrmse``), why its logs were refused
+    (``refused``: ``lock_problems`` and ``stop_problems``), the lumps on a bound (name ->
+    "lower" or "upper") and the lumps not excited (name -> Cramér-Rao std relative to its
+    value, None: a zero Jacobian column)."""
+    if refused:
+        return Verdict(stage, "failed", list(refused),
                        ["a log that is not the experiment (a pinned axis that moved, a run "
                         "stopped early): the stage was not fitted, its lumps are held"])
     v = Verdict(stage, "good")
