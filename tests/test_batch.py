@@ -191,3 +191,23 @@ def test_a_noise_seed_gives_its_own_stream_seed_zero_included(base):
     for i in (1, 0, 2):
         alone = tr.simulate(dataclasses.replace(short, options=options[i]))
         assert np.array_equal(out.record[i], alone.record), f"run {i} (seed {seeds[i]})"
+
+
+def test_blas_stays_on_one_thread_until_the_last_running_batch_ends():
+    # two batches side by side (montecarlo's chunks): the first to end must not give
+    # OpenBLAS its threads back while the other still re-plans
+    from threadpoolctl import threadpool_info
+
+    from twinrotor.simulation.blas import ONE_BLAS_THREAD
+
+    def blas_threads() -> set[int]:
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    before = blas_threads()
+    ONE_BLAS_THREAD.__enter__()
+    ONE_BLAS_THREAD.__enter__()
+    assert blas_threads() == {1}
+    ONE_BLAS_THREAD.__exit__(None, None, None)
+    assert blas_threads() == {1}
+    ONE_BLAS_THREAD.__exit__(None, None, None)
+    assert blas_threads() == before

@@ -4,6 +4,8 @@ offsets on the rows they belong to, and its solver lowering its cost."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -253,3 +255,52 @@ def test_plan_with_the_tangent_jacobian_ends_where_forward_differences_do() -> N
                                   n_seg, seg_steps, every, h, weight, 3, p[P.u_max],
                                   np.empty((n_seg + 1, 6)), fd_eps))
     assert costs[0] == pytest.approx(costs[1], rel=0.01)
+
+
+def _once_per_step_error(x, h) -> float:
+    """Largest |A_once - A_exact| of one model step of h from x, where A_once is
+    step_jacobian's derivative with the model's derivative taken at the step's start
+    only (the planner's) and A_exact that of central differences of model_step."""
+    p, acc = Parameters().to_vector(), np.array([0.3, -0.1, 20.0, -5.0])
+    ab = np.empty((6, 8))
+    got = x.copy()
+    horizon.step_jacobian(got, 1.1, -0.6, p, acc, h, ab, horizon.step_work(), False)
+    expected = x.copy()
+    horizon.model_step(expected, 1.1, -0.6, p, acc, h)
+    np.testing.assert_array_equal(got, expected)  # the step itself is unchanged
+    return float(np.abs(ab - central_step_jacobian(x, 1.1, -0.6, p, acc, h)).max())
+
+
+@pytest.mark.parametrize("x", KINK_STATES[1:], ids=["rotors-both-ways", "rotors-reversed"])
+def test_the_planners_step_derivative_is_the_exact_one_to_second_order_in_h(x) -> None:
+    # f' frozen at the step's start: A = I + h f' + O(h^2) as the exact tangent, so the
+    # two differ by O(h^2) or less: at most a quarter when h halves (a first-order error
+    # would halve); at the shipped 10 ms, by less than 0.1 % of the derivative's scale
+    errors = [_once_per_step_error(x, h) for h in (0.01, 0.005, 0.0025)]
+    assert 0.0 < errors[0] < 1e-3 * np.abs(central_step_jacobian(
+        x, 1.1, -0.6, Parameters().to_vector(), np.array([0.3, -0.1, 20.0, -5.0]),
+        0.01)).max()
+    for coarse, fine in itertools.pairwise(errors):
+        assert coarse / fine > 3.5
+
+
+def test_the_planners_derivative_reaches_the_exact_derivatives_minimum() -> None:
+    # the shipped horizon (60 segments of 5 steps of 10 ms, a sample every 2 steps) from a
+    # cold start far from the plan (the cost falls from 47 to 1.2): the cost is the
+    # rollout's whichever derivative guides the solver, so given the iterations to get
+    # there, the planner's derivative ends at the exact one's minimum (and the forward
+    # differences'), or lower
+    p = Parameters().to_vector()
+    n_seg, seg_steps, every, h, weight = 60, 5, 2, 0.01, 0.03
+    x0 = np.array([0.2, 0.0, 0.0, 0.0, 200.0, 0.0])
+    ref = horizon.taylor_reference(np.array([0.35, 0.2, 0.0, 0.05, 0.0, 0.0]),
+                                   n_seg * seg_steps + 1, h)
+    costs = {}
+    for name, fd_eps, every_stage in (("exact", None, True), ("planner", None, False),
+                                      ("fd", 1e-4, True)):
+        z = np.full(2 * n_seg, 0.5)
+        costs[name] = horizon.plan(z, x0, np.zeros(4), ref, 0, 1, np.array([0.5, 0.5]), p,
+                                   n_seg, seg_steps, every, h, weight, 20, p[P.u_max],
+                                   np.empty((n_seg + 1, 6)), fd_eps, every_stage)
+    assert costs["exact"] < 0.05 * 47.0  # converged, not stopped early
+    assert costs["planner"] <= 1.01 * min(costs["exact"], costs["fd"])

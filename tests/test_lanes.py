@@ -171,12 +171,14 @@ def test_the_default_takes_lanes_for_chunks_that_fill_a_group(monkeypatch):
     assert calls == ["run_lanes", "run_batch_kernel", *["run_batch_kernel"] * 4, "run_lanes"]
 
 
-def test_monte_carlo_chunks_are_whole_lane_groups():
-    from twinrotor.montecarlo.engine import default_chunk
+def test_monte_carlo_chunks_are_whole_lane_groups_run_side_by_side():
+    from twinrotor.montecarlo.engine import default_chunk, side_by_side
 
     for runs, threads in ((1000, 2), (200, 2), (5000, 4), (64, 1)):
         chunk = default_chunk(runs, threads, local=True)
-        assert chunk % (LN.LANES * threads) == 0 or chunk == runs, (runs, threads, chunk)
+        assert chunk % LN.LANES == 0 or chunk == runs, (runs, threads, chunk)
+        # each thread a chunk of its own, as long as there are two per thread
+        assert side_by_side(math.ceil(runs / chunk), threads) == (threads > 1), (runs, threads)
     assert default_chunk(20, 2, local=True) == 2  # too few runs for a group: as before
 
 

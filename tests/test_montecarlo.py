@@ -431,3 +431,45 @@ def test_drawn_starts_stay_inside_each_axis_own_stops():
     x0 = draws.initial_states
     assert x0[:, 0].min() == p.psi_min and x0[:, 0].max() == p.psi_max
     assert x0[:, 1].min() == p.phi_min and x0[:, 1].max() == p.phi_max
+
+
+def test_chunks_side_by_side_give_the_table_of_chunks_in_order(monkeypatch):
+    used = []
+    side_by_side = engine._side_by_side
+    monkeypatch.setattr(engine, "_side_by_side",
+                        lambda *a: used.append(a[1]) or side_by_side(*a))
+    apart = _run(runs=8, chunk_size=2, threads=2)  # 4 chunks on 2 threads: side by side
+    assert used == [[0, 1, 2, 3]]
+    together = _run(runs=8, chunk_size=8)  # one chunk, on both threads
+    assert len(used) == 1
+    pd.testing.assert_frame_equal(apart.table, together.table, check_exact=True)
+    np.testing.assert_array_equal(apart.errors, together.errors)
+
+
+def test_side_by_side_hands_the_next_chunk_to_the_first_free_thread():
+    def run(i: int) -> int:
+        time.sleep(0.4 if i == 0 else 0.01)
+        return i
+
+    start = time.perf_counter()
+    order = [i for i, _ in engine._side_by_side(run, [0, 1, 2, 3, 4, 5], 2)]
+    # the five short chunks all ran on the other thread while the first one slept
+    assert sorted(order) == [0, 1, 2, 3, 4, 5] and order[-1] == 0
+    assert time.perf_counter() - start < 0.4 + 0.3
+
+
+def test_side_by_side_raises_a_chunks_error_and_starts_no_new_chunk():
+    started = []
+
+    def run(i: int) -> int:
+        started.append(i)
+        if i == 1:
+            raise ValueError("chunk 1 failed")
+        time.sleep(0.05)
+        return i
+
+    with pytest.raises(ValueError, match="chunk 1 failed"):
+        for _ in engine._side_by_side(run, list(range(20)), 2):
+            pass
+    time.sleep(0.2)  # the chunk then running ends; none starts after the failure
+    assert sorted(started) == [0, 1]

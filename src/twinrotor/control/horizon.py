@@ -15,9 +15,9 @@ as a zero-order hold:
 - the **solver** is Levenberg-Marquardt, each step clipped to +-u_max, at most
   ``iterations`` steps, warm-started from the previous plan shifted by one segment
   (``plan``). Its Jacobian is carried along one rollout (``rollout_jacobian``): each
-  model step's derivative with respect to state and voltages (``step_jacobian``), chained
-  through the horizon, in place of one re-simulation per planned voltage
-  (``fd_jacobian``, kept as its check);
+  model step's derivative with respect to state and voltages (``step_jacobian``, the
+  model's derivative taken once per step, at its start), chained through the horizon, in
+  place of one re-simulation per planned voltage (``fd_jacobian``, kept as its check);
 - after each segment, the offsets move by ``gain`` x the acceleration that explains the
   velocities the model mispredicted: a <- a + gain (v - v_predicted) / segment
   (``replan``). A constant torque or rotor-acceleration error is thus learnt
@@ -108,12 +108,16 @@ def step_work():
 
 
 @njit(cache=True, error_model="numpy")
-def step_jacobian(x, u_m: float, u_t: float, p, acc, h: float, ab, work) -> None:
+def step_jacobian(x, u_m: float, u_t: float, p, acc, h: float, ab, work,
+                  every_stage: bool = True) -> None:
     """``model_step`` from x (x advanced in place, the same arithmetic) and its derivative
     with respect to (x, u_m, u_t) into ``ab`` (6 x 8: A = dx_new/dx, then B = dx_new/du).
 
     The chain rule through the four RK4 stages: k_s = f(y_s) with y_s = x + c_s h k_{s-1},
-    so dk_s = f'(y_s) (dx + c_s h dk_{s-1}) (+ df/du). f' comes from one-sided
+    so dk_s = f'(y_s) (dx + c_s h dk_{s-1}) (+ df/du). With ``every_stage`` off, f' is
+    taken at the first stage's point x for all four (one set of differences in place of
+    four, the cheaper derivative the planner uses): the exact tangent of RK4 on the model
+    linearised at x, which differs from the step's own derivative by O(h^2). f' comes from one-sided
     differences of the rhs at each stage, one state or voltage at a time. The rhs has
     kinks where a velocity or a rotor speed crosses zero (the Coulomb sgn of Eq. 49, the
     direction-dependent thrust and drag coefficients): those four states are perturbed
@@ -130,7 +134,7 @@ def step_jacobian(x, u_m: float, u_t: float, p, acc, h: float, ab, work) -> None
                 dy[i, v] = (1.0 if i == v else 0.0) + (c * dk[s - 1, i, v] if s > 0 else 0.0)
         _rhs_offset(y, u_m, u_t, p, acc, f_base)
         k[s, :] = f_base
-        for v in range(8):
+        for v in range(8 if s == 0 or every_stage else 0):
             if v < 6:
                 saved = y[v]
                 step = FD_STEP * max(1.0, abs(saved))
@@ -164,14 +168,16 @@ def step_jacobian(x, u_m: float, u_t: float, p, acc, h: float, ab, work) -> None
 
 @njit(cache=True, error_model="numpy")
 def rollout_jacobian(x_start, z, n_seg: int, seg_steps: int, every: int, h: float, p, acc,
-                     ref, k_ref: int, stride: int, r, jac, boundaries) -> None:
+                     ref, k_ref: int, stride: int, r, jac, boundaries,
+                     every_stage: bool = True) -> None:
     """``rollout`` of the whole plan (``store`` on) and, into jac's first rows, the
     derivative of each error sample with respect to z, from each step's A and B
     (``step_jacobian``). Within segment j the steps' product Phi = A_k ... A_1 and
     Bj = d x / d(u_m, u_t of segment j) are carried along; an error sample's row is then
     Phi S (rows psi, phi) for the earlier segments' columns, S = dx/dz at the segment's
     start, Bj for segment j's and zero for later ones, and S moves to Phi S | Bj at the
-    segment's end. A diverged sample (see ``rollout``) has a zero row."""
+    segment's end. A diverged sample (see ``rollout``) has a zero row. ``every_stage``:
+    as in ``step_jacobian``."""
     x = x_start.copy()
     sens = np.zeros((6, 2 * n_seg))  # dx/dz at the current segment's start
     ab = np.empty((6, 8))
@@ -187,7 +193,7 @@ def rollout_jacobian(x_start, z, n_seg: int, seg_steps: int, every: int, h: floa
             phi[i, i] = 1.0
         bj[:, :] = 0.0
         for step in range(seg_steps):
-            step_jacobian(x, z[j], z[n_seg + j], p, acc, h, ab, work)
+            step_jacobian(x, z[j], z[n_seg + j], p, acc, h, ab, work, every_stage)
             for i in range(6):
                 for c in range(6):
                     total = 0.0
@@ -266,12 +272,14 @@ def fd_jacobian(x0, z, n_seg: int, seg_steps: int, every: int, h: float, p, acc,
 @njit(cache=True, error_model="numpy")
 def plan(z, x0, acc, ref, k_ref: int, stride: int, u_last, p, n_seg: int, seg_steps: int,
          every: int, h: float, weight: float, iterations: int, u_max: float,
-         boundaries, fd_eps=None) -> float:
+         boundaries, fd_eps=None, every_stage: bool = True) -> float:
     """Levenberg-Marquardt on z in place (clipped to +-u_max); returns the final cost.
-    The Jacobian of the error samples is ``rollout_jacobian``'s (given ``fd_eps``:
+    The Jacobian of the error samples is ``rollout_jacobian``'s (``every_stage`` as in
+    ``step_jacobian``: the controller plans with it off; given ``fd_eps``:
     ``fd_jacobian``'s of that step, the solver as it was before the tangent-linear one,
     kept for benchmarks/bench_plan.py; without it numba prunes that branch, so the
-    controller's kernels do not compile it), that of the smoothness rows constant."""
+    controller's kernels do not compile it), that of the smoothness rows constant. The
+    cost, and so where the solver stops, is always the rollout's own."""
     n_samples = n_seg * seg_steps // every
     n_rows, n_vars = 2 * n_samples + 2 * n_seg, 2 * n_seg
     r = np.empty(n_rows)
@@ -293,7 +301,7 @@ def plan(z, x0, acc, ref, k_ref: int, stride: int, u_last, p, n_seg: int, seg_st
                                                  ref, k_ref, stride, trial_boundaries, fd_eps)
         else:
             rollout_jacobian(x0, z, n_seg, seg_steps, every, h, p, acc, ref, k_ref, stride,
-                             r, jac, trial_boundaries)
+                             r, jac, trial_boundaries, every_stage)
         normal = jac.T @ jac
         gradient = jac.T @ r
         scale = 0.0
@@ -355,6 +363,6 @@ def replan(x, sample, p, z, acc, predicted, u_last, n_seg: int, seg_steps: int, 
     local = taylor_reference(sample, n_seg * seg_steps + 1, h)
     boundaries = np.empty((n_seg + 1, 6))
     plan(z, x, acc, local, 0, 1, u_last, p, n_seg, seg_steps, every, h, weight, iterations,
-         p[P.u_max], boundaries)
+         p[P.u_max], boundaries, None, False)
     for i in range(6):
         predicted[i] = boundaries[1, i]

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import sys
 import time
@@ -295,8 +296,10 @@ def _check_size(cfg: SimulationConfig, settings: MonteCarloSettings, threads: in
 
     n = settings.runs
     rows = cfg.n_steps // engine.record_every(cfg, settings.envelope_points) + 1
-    chunk = settings.chunk_size or engine.default_chunk(n, threads or numba.get_num_threads(),
-                                                        local=True)
+    workers = threads or numba.get_num_threads()
+    chunk = settings.chunk_size or engine.default_chunk(n, workers, local=True)
+    if engine.side_by_side(math.ceil(n / chunk), workers):  # that many chunks in memory
+        chunk *= workers
     limits.check_study(n, rows, min(n, chunk), cfg.duration,
                        None if out_dir is None else Path(out_dir), plots=plots)
 
@@ -305,10 +308,10 @@ PROBE_RUN_STEPS = 200_000  # runs x periods of the timed probe of ``_announce``
 
 
 def _announce(cfg, draws, every, threads, bounds, todo, local: bool, plots: bool,
-              announce: Callable[[str], None]) -> None:
+              announce: Callable[[str], None], side_by_side: int = 1) -> None:
     """The study's estimate, one line: runs, periods, memory, disk, and on this machine
     the time of the chunks to run, from a short probe of the first one's runs (same loop:
-    SIMD lanes or scalar)."""
+    SIMD lanes or scalar, on ``threads``), ``side_by_side`` chunks at a time."""
     from twinrotor import limits
 
     runs = sum(bounds[i][1] - bounds[i][0] for i in todo)
@@ -324,7 +327,7 @@ def _announce(cfg, draws, every, threads, bounds, todo, local: bool, plots: bool
     if local and size >= 2:  # (a one-run batch is a kernel of its own, not worth a compile)
         steps = max(1, min(cfg.n_steps, PROBE_RUN_STEPS // size))
         wall = engine.probe(cfg, draws, slice(lo, lo + size), steps, threads)
-        seconds = wall / (size * steps) * runs * cfg.n_steps
+        seconds = wall / (size * steps) * runs * cfg.n_steps / side_by_side
         line += f", {limits.format_time(seconds)} on this machine"
     announce(line)
 
@@ -459,10 +462,13 @@ def _run_chunks(cfg, settings, client, threads, progress, out_dir, manifest, csv
                 parts.append(chunk_dir / f"part-{i:04d}.parquet")
     todo = [i for i in range(len(bounds)) if i not in frames]
     done = n - sum(bounds[i][1] - bounds[i][0] for i in todo)
+    # side by side, each chunk runs on one thread: warm up and time that loop
+    alone = client is None and engine.side_by_side(len(todo), workers)
     if client is None and todo and (progress is True or announce is not None):
-        _warm_up(cfg, draws, every, threads, bounds[0][1] - bounds[0][0])
+        _warm_up(cfg, draws, every, 1 if alone else threads, bounds[0][1] - bounds[0][0])
     if announce is not None:
-        _announce(cfg, draws, every, threads, bounds, todo, client is None, plots, announce)
+        _announce(cfg, draws, every, 1 if alone else threads, bounds, todo, client is None,
+                  plots, announce, workers if alone else 1)
     bar = tqdm(total=n, initial=done, unit="run", desc="montecarlo", file=sys.stderr,
                disable=progress is not True, dynamic_ncols=True)
     start = time.perf_counter()

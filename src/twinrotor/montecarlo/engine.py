@@ -11,10 +11,12 @@ backend (this machine or a Dask cluster) can change a number.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from twinrotor.config import SimulationConfig
@@ -26,7 +28,7 @@ from twinrotor.simulation.lanes import LANES
 from .settings import MonteCarloSettings
 
 __all__ = ["ChunkOutput", "Draws", "SchedulerError", "draw", "iter_dask", "iter_local",
-           "probe", "run_chunk"]
+           "probe", "run_chunk", "side_by_side"]
 
 _PSI, _PHI, _PSI_REF, _PHI_REF = (L.SIGNALS.index(s) for s in ("psi", "phi", "psi_ref",
                                                                 "phi_ref"))
@@ -139,28 +141,91 @@ def chunk_bounds(n: int, chunk: int) -> list[tuple[int, int]]:
 
 
 def default_chunk(n: int, workers: int, *, local: bool) -> int:
-    """About 40 chunks (at least 4 per Dask worker thread); locally at least one run
-    per numba thread, so that a chunk keeps every core busy, and, from LANES runs per
-    thread on, whole groups of the batch's SIMD lanes (``simulation.lanes``: a chunk of
-    fewer runs than a group takes the scalar loop, and a partial group computes its empty
-    lanes all the same)."""
+    """About 40 chunks (at least 4 per Dask worker thread). Locally, from LANES runs per
+    numba thread on, whole groups of the batch's SIMD lanes (``simulation.lanes``: a
+    chunk of fewer runs than a group takes the scalar loop, and a partial group computes
+    its empty lanes all the same), run side by side, one chunk per thread
+    (``side_by_side``); below that, at least one run per thread, each chunk on all of
+    them."""
     if local:
         size = max(workers, math.ceil(n / 40))
-        group = LANES * workers
-        if n >= group:
-            size = math.ceil(size / group) * group
+        if n >= LANES * workers:
+            size = math.ceil(size / LANES) * LANES
         return max(1, min(n, size))
     return max(min(n, 2), math.ceil(n / max(40, 4 * workers)))
+
+
+def side_by_side(chunks: int, workers: int) -> bool:
+    """Whether a local study runs its chunks side by side, each on one thread, rather
+    than one after the other, each on all: with at least two chunks per thread. A chunk's
+    time varies with its plants (cascade-robust's predictive stage re-plans only on the
+    plants its supervisor hands over: 74 of the ±10 % study's 1000), and a thread that
+    finishes a chunk takes the next one instead of waiting for the slowest of the
+    chunk's groups."""
+    return workers > 1 and chunks >= 2 * workers
 
 
 def iter_local(cfg: SimulationConfig, draws: Draws, bounds: list[tuple[int, int]], every: int,
                threads: int | None = None, only: list[int] | None = None
                ) -> Iterator[tuple[int, ChunkOutput]]:
-    """Chunks in order on this machine (those in ``only``, default all): (index, output)."""
-    for i in range(len(bounds)) if only is None else only:
+    """Chunks on this machine (those in ``only``, default all): (index, output), in order
+    or, side by side (``side_by_side``), as they finish."""
+    todo = list(range(len(bounds)) if only is None else only)
+    workers = threads or numba.get_num_threads()
+
+    def run(i: int) -> ChunkOutput:
         lo, hi = bounds[i]
-        yield i, run_chunk(cfg, draws.params[lo:hi], draws.initial_states[lo:hi],
-                           draws.options[lo:hi], every, threads)
+        return run_chunk(cfg, draws.params[lo:hi], draws.initial_states[lo:hi],
+                         draws.options[lo:hi], every, 1 if parallel else threads)
+
+    parallel = side_by_side(len(todo), workers)
+    if not parallel:
+        for i in todo:
+            yield i, run(i)
+        return
+    yield from _side_by_side(run, todo, workers)
+
+
+def _side_by_side(run, todo: list[int], workers: int) -> Iterator[tuple[int, ChunkOutput]]:
+    """``run(i)`` for each i of ``todo`` on ``workers`` daemon threads, each taking the
+    next index when it is done: (i, output) as they finish. The waiting thread wakes
+    every 0.1 s, so Ctrl-C is seen at once; the chunks then running finish in the
+    background, their output dropped, and no new one starts."""
+    pending = list(reversed(todo))
+    finished: list[tuple[int, ChunkOutput | BaseException]] = []
+    ready = threading.Condition()
+    stop = False
+
+    def worker() -> None:
+        nonlocal stop
+        while True:
+            with ready:
+                if stop or not pending:
+                    return
+                i = pending.pop()
+            try:
+                out: ChunkOutput | BaseException = run(i)
+            except BaseException as exc:  # handed to the waiting thread
+                out = exc
+            with ready:
+                finished.append((i, out))
+                stop = stop or isinstance(out, BaseException)
+                ready.notify_all()
+
+    for _ in range(min(workers, len(todo))):
+        threading.Thread(target=worker, name="twinrotor-chunk", daemon=True).start()
+    try:
+        for _ in todo:
+            with ready:
+                while not finished:
+                    ready.wait(0.1)
+                i, out = finished.pop(0)
+            if isinstance(out, BaseException):
+                raise out
+            yield i, out
+    finally:
+        with ready:
+            stop = True  # the chunks running finish in the background, no new one starts
 
 
 def connect(scheduler, timeout: float = 3.0):

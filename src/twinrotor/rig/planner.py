@@ -16,10 +16,10 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from twinrotor.control import cascade_robust as cr
 from twinrotor.control.dispatch import CASCADE_ROBUST
+from twinrotor.simulation.blas import ONE_BLAS_THREAD
 
 PENDING = slice(cr.PEND_ACC, cr.STATE_SLOTS)  # what a computed request hands back
 
@@ -43,7 +43,7 @@ class Planner:
         # a re-plan's linear algebra on one BLAS thread: OpenBLAS's own threads would fight
         # the loop and the rig for the cores (measured: 53 ms a plan beside a busy thread
         # with two BLAS threads, 31 ms with one, 24-27 ms alone)
-        self.blas = threadpool_limits(1, user_api="blas")
+        ONE_BLAS_THREAD.__enter__()  # left in close()
         warm = self.cstate.copy()  # compile (or load) it now, not at the first request
         warm[cr.REQ_FIRST] = 1.0
         cr.compute_request(warm, self.gains, self.p)
@@ -75,7 +75,7 @@ class Planner:
     def close(self) -> None:
         if self.active:
             self.pool.shutdown(wait=False, cancel_futures=True)
-            self.blas.restore_original_limits()
+            ONE_BLAS_THREAD.__exit__(None, None, None)
 
     def stats(self) -> dict:
         """Plans computed beside the loop, their time (p50, max) and how many arrived after

@@ -18,6 +18,7 @@ benchmark, ``benchmarks/bench_lanes.py``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -36,7 +37,8 @@ from twinrotor.parameters import VECTOR_SIZE, Parameters, check_parameter_rows
 from twinrotor.references import VECTOR_SIZE as REF_SIZE
 from twinrotor.references import Reference
 from twinrotor.simulation import layout as L
-from twinrotor.simulation.kernel import run_batch_kernel
+from twinrotor.simulation.blas import ONE_BLAS_THREAD
+from twinrotor.simulation.kernel import run_batch_kernel, run_batch_serial
 from twinrotor.simulation.lanes import LANES, lanes_apply, run_lanes
 from twinrotor.simulation.run import resolve_config
 
@@ -101,16 +103,23 @@ def _rows(values: Any, n: int, width: int, what: str, pack: Callable | None = No
 _KERNEL_LOCK = threading.Lock()
 
 
+
+
 def _interruptible(kernel: Callable, args: tuple, threads: int) -> None:
     """``kernel(*args)`` on ``threads`` numba threads, in a thread of its own that this
     one waits for, so that Ctrl-C (and any signal handler) is seen within a fraction of a
     second even while one compiled call runs for hours (the kernels release the GIL).
-    On an interrupt the call finishes in the background, its output dropped."""
+    On an interrupt the call finishes in the background, its output dropped. A serial
+    kernel (one thread) stays outside numba's threading layer and its lock."""
     outcome: list[BaseException] = []
 
     def work() -> None:
         try:
-            with _KERNEL_LOCK:
+            if threads == 1:
+                with ONE_BLAS_THREAD:
+                    kernel(*args)
+                return
+            with _KERNEL_LOCK, ONE_BLAS_THREAD:
                 before = numba.get_num_threads()
                 numba.set_num_threads(threads)  # a setting of the calling thread
                 try:
@@ -218,8 +227,10 @@ def simulate_batch(
     ``controller_params`` are Parameters or packed vectors (the controller keeps the
     config's nominal model unless told otherwise); ``references`` share one kind.
     ``record_every`` > 0 keeps every n-th sample of each run. ``threads`` caps numba's
-    threads; runs are processed in chunks of ``chunk_size`` and ``progress(k)`` is
-    called with the number of runs finished after each chunk.
+    threads (with 1, the calling thread runs the batch outside numba's threading layer,
+    so that several batches can run at once from Python threads); runs are processed in
+    chunks of ``chunk_size`` and ``progress(k)`` is called with the number of runs
+    finished after each chunk.
 
     ``lanes`` chooses the loop: ``simulation.lanes`` (several runs side by side in SIMD
     lanes, about 3x faster) or one run after the other (``kernel.run_batch_kernel``). Both
@@ -302,7 +313,11 @@ def simulate_batch(
         rest = ((cfg.dt, steps, cfg.substeps), record_every, opts[sl],
                 record[sl] if record_every else record, metrics[sl], x_final[sl], status[sl])
         args = (*common, shared, *rest) if use_lanes else (*common, *rest)
-        _interruptible(run_lanes if use_lanes else run_batch_kernel, args, workers)
+        if workers == 1:  # outside the threading layer: batches may run side by side
+            kernel = functools.partial(run_lanes, serial=True) if use_lanes else run_batch_serial
+        else:
+            kernel = run_lanes if use_lanes else run_batch_kernel
+        _interruptible(kernel, args, workers)
         if progress is not None:
             progress(hi)
     wall = time.perf_counter() - start

@@ -121,22 +121,40 @@ def run_kernel(x, p, controller, reference, timing, opts, output):
     return STATUS_OK, n_steps
 
 
+@njit(cache=True, error_model="numpy")
+def _batch_run(r, x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, timing,
+               record_every, opts, record, metrics, x_final, status):
+    """Row r of a batch (``run_batch_kernel``'s arguments)."""
+    x = x0[r].copy()
+    cstate = cstate0[r].copy()
+    rec = record[r] if record_every > 0 else record[0]
+    st, step = run_kernel(x, p[r], (law, gains[r], p_ctrl[r], cstate),
+                          (ref_kind, ref_vec[r]), timing, opts[r],
+                          (record_every, rec, metrics[r]))
+    status[r, 0] = st
+    status[r, 1] = step
+    x_final[r] = x
+
+
 @njit(cache=True, parallel=True, error_model="numpy", nogil=True)  # Ctrl-C: batch._interruptible
 def run_batch_kernel(x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, timing,
                      record_every, opts, record, metrics, x_final, status):
     """``run_kernel`` for each row of the 2-D inputs, in parallel over runs (``law``: a
     ``control.dispatch.Law``, shared)."""
     for r in prange(x0.shape[0]):
-        x = x0[r].copy()
-        cstate = cstate0[r].copy()
-        rec = record[r] if record_every > 0 else record[0]
-        st, step = run_kernel(x, p[r], (law, gains[r], p_ctrl[r], cstate),
-                              (ref_kind, ref_vec[r]), timing, opts[r],
-                              (record_every, rec, metrics[r]))
-        status[r, 0] = st
-        status[r, 1] = step
-        x_final[r] = x
+        _batch_run(r, x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, timing,
+                   record_every, opts, record, metrics, x_final, status)
 
 
-__all__ = ["N_METRICS", "N_SIGNALS", "run_batch_kernel", "run_kernel", "run_span",
-           "start_run"]
+@njit(cache=True, error_model="numpy", nogil=True)
+def run_batch_serial(x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, timing,
+                     record_every, opts, record, metrics, x_final, status):
+    """``run_batch_kernel`` on the calling thread alone, outside numba's threading layer:
+    several of these may run at once, one per Python thread (``montecarlo.engine``)."""
+    for r in range(x0.shape[0]):
+        _batch_run(r, x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, timing,
+                   record_every, opts, record, metrics, x_final, status)
+
+
+__all__ = ["N_METRICS", "N_SIGNALS", "run_batch_kernel", "run_batch_serial", "run_kernel",
+           "run_span", "start_run"]

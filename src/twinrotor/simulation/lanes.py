@@ -270,6 +270,16 @@ def run_lanes_kernel(x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, shar
                    timing, record_every, opts, record, metrics, x_final, status)
 
 
+@njit(cache=True, error_model="numpy", nogil=True)
+def run_lanes_serial(x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, shared, timing,
+                     record_every, opts, record, metrics, x_final, status):
+    """``run_lanes_kernel`` on the calling thread alone, outside numba's threading layer
+    (``kernel.run_batch_serial``)."""
+    for g in range((x0.shape[0] + LANES - 1) // LANES):
+        _run_group(g * LANES, x0, p, law, gains, p_ctrl, cstate0, ref_kind, ref_vec, shared,
+                   timing, record_every, opts, record, metrics, x_final, status)
+
+
 @contextmanager
 def wide_vectors() -> Iterator[None]:
     """Compile with 8 doubles a vector where the CPU has AVX-512 (else LLVM's choice).
@@ -309,14 +319,17 @@ def _quiet_llvm() -> Iterator[None]:
         os.close(saved)
 
 
-def run_lanes(*args) -> None:
-    """``run_lanes_kernel(*args)``; a first call for these argument types compiles it (or
-    loads it from numba's cache) under ``wide_vectors``."""
+def run_lanes(*args, serial: bool = False) -> None:
+    """``run_lanes_kernel(*args)`` (``serial``: ``run_lanes_serial``); a first call for
+    these argument types compiles it (or loads it from numba's cache) under
+    ``wide_vectors``."""
+    kernel = run_lanes_serial if serial else run_lanes_kernel
     types_of_args = tuple(numba.typeof(a) for a in args)
-    if types_of_args not in run_lanes_kernel.overloads:
+    if types_of_args not in kernel.overloads:
         with wide_vectors(), _quiet_llvm():
-            run_lanes_kernel.compile(types_of_args)
-    run_lanes_kernel(*args)
+            kernel.compile(types_of_args)
+    kernel(*args)
 
 
-__all__ = ["LANES", "lanes_apply", "run_lanes", "run_lanes_kernel", "wide_vectors"]
+__all__ = ["LANES", "lanes_apply", "run_lanes", "run_lanes_kernel", "run_lanes_serial",
+           "wide_vectors"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -21,6 +22,7 @@ from twinrotor.control.base import STATUS_MESSAGES, ControllerDesign, Controller
 from twinrotor.control.designs import CONTROLLERS
 from twinrotor.control.dispatch import Law
 from twinrotor.simulation import layout as L
+from twinrotor.simulation.blas import ONE_BLAS_THREAD, plans_with_blas
 from twinrotor.simulation.kernel import run_span, start_run
 from twinrotor.simulation.online_metrics import accumulate, finish_metrics, new_accumulators
 from twinrotor.simulation.step import (
@@ -302,21 +304,22 @@ def _run_in_chunks(cfg: SimulationConfig, record_every: int, keep_every: int,
     jit = time.perf_counter() - start
     wall = 0.0
     carry = start_run(opts)  # seeds the generator: nothing else may draw from it until the end
-    for r0 in range(0, rows, chunk_rows):
-        r1 = min(rows, r0 + chunk_rows)
-        k1 = r1 * record_every if r1 < rows else n + 1
-        block = buffer[:r1 - r0]
-        start = time.perf_counter()
-        status, step = run_span(r0 * record_every, k1, x, p, ctrl, reference, (dt, n, substeps),
-                                opts, record_every, block, carry)
-        wall += time.perf_counter() - start
-        _raise_on_status(status, step, dt, x)
-        if not whole:
-            first = -(-r0 // keep_every)
-            taken = block[first * keep_every - r0::keep_every]
-            kept[first:first + taken.shape[0]] = taken
-        for sink in sinks:
-            sink(r0, block)
+    with ONE_BLAS_THREAD if plans_with_blas(cfg.controller) else contextlib.nullcontext():
+        for r0 in range(0, rows, chunk_rows):
+            r1 = min(rows, r0 + chunk_rows)
+            k1 = r1 * record_every if r1 < rows else n + 1
+            block = buffer[:r1 - r0]
+            start = time.perf_counter()
+            status, step = run_span(r0 * record_every, k1, x, p, ctrl, reference,
+                                    (dt, n, substeps), opts, record_every, block, carry)
+            wall += time.perf_counter() - start
+            _raise_on_status(status, step, dt, x)
+            if not whole:
+                first = -(-r0 // keep_every)
+                taken = block[first * keep_every - r0::keep_every]
+                kept[first:first + taken.shape[0]] = taken
+            for sink in sinks:
+                sink(r0, block)
     metrics = np.empty(L.N_METRICS)
     finish_metrics(carry[1], n, dt, metrics)
     metric_values = dict(zip(L.METRICS, metrics.tolist(), strict=True))
