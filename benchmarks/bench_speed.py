@@ -491,7 +491,7 @@ SPEED_GOALS = {"scalar_loop_vs_c_reference_400s": 1.2,
                "scalar_loop_vs_c_reference_400s_cpu": 1.2,
                "scalar_loop_vs_c_reference_400s_every1000": 1.2, "batch_1000x60s_s": 6.0,
                "vector_env_256_steps_per_s": 400e3, "cold_cli_simulate_s": 5.0,
-               "robust_study_1000_s": 300.0}
+               "identify_four_logs_s": 10.0, "robust_study_1000_s": 300.0}
 ROBUST_STUDY = Path(__file__).resolve().parents[1] / "configs" / "montecarlo-cascade-robust.toml"
 
 
@@ -505,6 +505,36 @@ def bench_cold_cli(rounds: int = 3) -> dict:
     import bench_cold_start
 
     return bench_cold_start.cold_start(rounds, plots=True)
+
+
+_IDENTIFY_CHILD = r"""
+import json, sys, tempfile, time
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+import twinrotor as tr
+from test_identify import FOUR, record, synthetic_rig
+rig, _ = synthetic_rig(1001)
+with tempfile.TemporaryDirectory() as tmp:
+    logs = [record(name, rig, Path(tmp), 1001) for name in FOUR]
+    tr.identify(logs)  # compiles or loads the kernels
+    walls, stages = [], []
+    for _ in range(int(sys.argv[2])):
+        start = time.perf_counter()
+        result = tr.identify(logs)
+        walls.append(time.perf_counter() - start)
+        stages.append({s.experiment: s.wall for s in result.stages})
+print(json.dumps({"wall_s_median": float(np.median(walls)), "walls_s": walls,
+                  "stage_s": stages[int(np.argsort(walls)[len(walls) // 2])]}))
+"""
+
+
+def bench_identify(repeats: int = 3) -> dict:
+    """``twinrotor.identify`` from the four standard logs (rotors, pitch-swing,
+    pitch-thrust, yaw: 60-90 s each, a synthetic rig of ±20 % lumps, 4096-count encoders,
+    tacho noise, as bench_identify.py), warm kernels, median of ``repeats``, in a child."""
+    tests = str(Path(__file__).resolve().parents[1] / "tests")
+    return _child(_IDENTIFY_CHILD, tests, str(repeats))
 
 
 def bench_robust_study() -> dict:
@@ -558,13 +588,18 @@ def run_goals(repeats: int, study: bool = True) -> dict:
     r["cold_cli"] = bench_cold_cli()
     _log("  first twinrotor simulate (400 s, figures), empty cache: "
          + bench_cold_start.describe(r["cold_cli"]))
+    r["identify"] = bench_identify()
+    _log(f"  identify, four standard logs: {r['identify']['wall_s_median']:.1f} s median of "
+         f"{len(r['identify']['walls_s'])} (stages: " + ", ".join(
+             f"{k} {v:.1f} s" for k, v in r["identify"]["stage_s"].items()) + ")")
     values = {"scalar_loop_vs_c_reference_400s": r["c_reference"]["ratio_best"],
               "scalar_loop_vs_c_reference_400s_cpu": r["c_reference"]["ratio_cpu_best"],
               "scalar_loop_vs_c_reference_400s_every1000":
                   r["c_reference_every1000"]["ratio_best"],
               "batch_1000x60s_s": b["wall_s"],
               "vector_env_256_steps_per_s": rate,
-              "cold_cli_simulate_s": r["cold_cli"]["cold_wall_s_median"]}
+              "cold_cli_simulate_s": r["cold_cli"]["cold_wall_s_median"],
+              "identify_four_logs_s": r["identify"]["wall_s_median"]}
     if study:
         r["robust_study"] = bench_robust_study()
         _log(f"  cascade-robust's ±10 % study, 1000 plants: {r['robust_study']['wall_s']:.0f} s,"
