@@ -616,6 +616,13 @@ def test_cli_exit_code_and_accept_poor_fit(tmp_path, dead_zone_result, monkeypat
                  "--accept-poor-fit"]) == 0
     with pytest.warns(PoorFitWarning, match="identified with a poor fit .*stage 'rotors'"):
         tr.load_config(tmp_path / "b" / "identified.toml")
+    # on the command line: one line, as an error is, not the source line that warned
+    capsys.readouterr()
+    assert _run(["simulate", "--config", tmp_path / "b" / "identified.toml", "--duration",
+                 "0.05", "--no-plots", "--out", tmp_path / "c"]) == 0
+    err = capsys.readouterr().err
+    assert "twinrotor: warning: " in err and "identified with a poor fit" in err
+    assert "PoorFitWarning" not in err and "load_config" not in err
 
 
 def test_an_unexcited_lump_is_named(tmp_path):
