@@ -473,3 +473,34 @@ def test_side_by_side_raises_a_chunks_error_and_starts_no_new_chunk():
             pass
     time.sleep(0.2)  # the chunk then running ends; none starts after the failure
     assert sorted(started) == [0, 1]
+
+
+def test_plants_that_cannot_rest_at_the_references_pitch_are_counted_apart():
+    # a voltage limit just above what the nominal plant needs to hold the reference's
+    # highest pitch after `after`: some of the drawn plants cannot rest there at all
+    from twinrotor.trim import TrimError, trim
+
+    config = from_dict({"simulation": {"duration": DURATION},
+                        "model": {"parameters": {"u_max": 1.2}}})
+    mc = _run(config=config, runs=12, seed=5, uncertainty=0.2)
+    t = np.arange(AFTER, DURATION + 1e-9, 0.05)
+    psi = mc.config.reference.evaluate(t)[:, 0]
+    draws = engine.draw(mc.config, mc.settings)
+
+    def rests(row) -> bool:  # the public trim, one plant at a time
+        try:
+            trim(psi.min(), 0.0, twinrotor.Parameters.from_vector(row))
+            trim(psi.max(), 0.0, twinrotor.Parameters.from_vector(row))
+        except TrimError:
+            return False
+        return True
+
+    expected = np.array([rests(row) for row in draws.params])
+    assert 0 < (~expected).sum() < 12  # the case this test is about
+    np.testing.assert_array_equal(mc.table["rests"].to_numpy(), expected)
+    s = mc.summary
+    assert s["cannot_rest"] == (~expected).sum()
+    misses = ~mc.table["in_band"].to_numpy()
+    assert s["misses_that_cannot_rest"] == (misses & ~expected).sum()
+    assert s["fraction_in_band_of_plants_that_rest"] == pytest.approx(
+        (~misses[expected]).mean())

@@ -16,7 +16,7 @@ from twinrotor.model import layout as P
 from twinrotor.model.equilibrium import rest_voltage
 from twinrotor.parameters import Parameters, as_parameter_vector
 
-__all__ = ["OperatingPoint", "TrimError", "rest_voltage", "trim"]
+__all__ = ["OperatingPoint", "TrimError", "can_rest", "rest_voltage", "trim"]
 
 
 class TrimError(ValueError):
@@ -42,6 +42,17 @@ class OperatingPoint:
     def omega(self) -> np.ndarray:
         """Rotor speeds [omega_m, omega_t] in rad/s."""
         return self.state[4:6].copy()
+
+
+def can_rest(psi: float, phi: float, p: np.ndarray) -> bool:
+    """Whether ``trim(psi, phi, p)`` exists, for a packed parameter vector ``p`` taken as
+    it is (no checks: the fast path of a study's thousand plants): (psi, phi) within the
+    stops, E(q) regular and both voltages within +-u_max."""
+    if not (p[P.psi_min] <= psi <= p[P.psi_max] and p[P.phi_min] <= phi <= p[P.phi_max]):
+        return False
+    out = np.empty(4)
+    return rest_voltage(psi, phi, p, out) == 0 and bool(
+        np.all(np.abs(out[2:4]) <= p[P.u_max]))
 
 
 def trim(

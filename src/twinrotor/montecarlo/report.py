@@ -18,8 +18,8 @@ from twinrotor.simulation import layout as L
 from .engine import ChunkOutput, Draws
 from .settings import MonteCarloSettings
 
-__all__ = ["QUANTILE_METRICS", "chunk_table", "envelope", "format_summary", "plot_envelope",
-           "plot_histograms", "summarize"]
+__all__ = ["QUANTILE_METRICS", "chunk_table", "envelope", "format_summary", "plants_that_rest",
+           "plot_envelope", "plot_histograms", "resting_pitches", "summarize"]
 
 # (column, label, unit) of the quantile table; *_settled metrics start at ``after``
 QUANTILE_METRICS = (
@@ -46,8 +46,9 @@ def chunk_table(cfg: SimulationConfig, settings: MonteCarloSettings, draws: Draw
     (s, NaN if finished), the kernel's metrics (``twinrotor.simulation.layout.METRICS``,
     with the "settled" ones over t >= ``after`` and the band ``band``), the time each
     input spent at the limit (``u_m_sat_time``, ``u_t_sat_time``, s), ``e_max_after``
-    (rad, the larger axis) and ``in_band`` (finished and both errors < band from
-    ``after`` on, at every controller sample).
+    (rad, the larger axis), ``in_band`` (finished and both errors < band from ``after``
+    on, at every controller sample) and ``rests`` (the plant can rest at the reference's
+    lowest and highest pitch from ``after`` on within +-u_max: ``plants_that_rest``).
     """
     import pandas as pd
 
@@ -70,7 +71,27 @@ def chunk_table(cfg: SimulationConfig, settings: MonteCarloSettings, draws: Draw
         ok & (frame["e_psi_max_settled"] < settings.band)
         & (frame["e_phi_max_settled"] < settings.band)
     ).to_numpy()
+    frame["rests"] = plants_that_rest(draws.params[lo:hi], resting_pitches(cfg, settings.after))
     return frame
+
+
+def resting_pitches(cfg: SimulationConfig, after: float) -> tuple[float, float]:
+    """The reference's lowest and highest psi* from ``after`` to the end (50 ms apart)."""
+    t = np.arange(after, cfg.duration + 1e-9, 0.05)
+    psi = np.asarray(cfg.reference.evaluate(t))[..., 0]
+    return float(psi.min()), float(psi.max())
+
+
+def plants_that_rest(params: np.ndarray, pitches: tuple[float, ...]) -> np.ndarray:
+    """Per plant (rows of packed parameter vectors): whether it can rest at each of
+    ``pitches`` (phi = 0) within +-u_max (``twinrotor.trim``). Resting there is necessary
+    to follow a reference that moves slowly through them, not sufficient: a plant that
+    cannot is one no law holds (on the ±10 % study's draws, a gravity moment l_T1 m_T1 of
+    2-3 times the nominal)."""
+    from twinrotor.trim import can_rest
+
+    return np.array([all(can_rest(psi, 0.0, row) for psi in pitches) for row in params],
+                    dtype=bool)
 
 
 def envelope(errors: np.ndarray) -> dict[str, np.ndarray]:
@@ -122,6 +143,15 @@ def summarize(table, cfg: SimulationConfig, settings: MonteCarloSettings,
         }  # fmt: skip
     failed = table.loc[~ok, "run"].to_numpy()
     o = cfg.options
+    rests = table["rests"].to_numpy(bool) if "rests" in table else np.ones(n, bool)
+    in_band = table["in_band"].to_numpy(bool)
+    resting = {
+        "resting_pitches_rad": list(resting_pitches(cfg, after)),
+        "cannot_rest": int((~rests).sum()),
+        "misses_that_cannot_rest": int((~rests & ~in_band).sum()),
+        "fraction_in_band_of_plants_that_rest": (
+            float(in_band[rests].mean()) if rests.any() else float("nan")),
+    }
     return {
         "runs": n,
         "finished": int(ok.sum()),
@@ -133,6 +163,7 @@ def summarize(table, cfg: SimulationConfig, settings: MonteCarloSettings,
         "fraction_in_band_psi": frac(ok & (table["e_psi_max_settled"].to_numpy() < band)),
         "fraction_in_band_phi": frac(ok & (table["e_phi_max_settled"].to_numpy() < band)),
         "worst_case": worst,
+        **resting,
         "quantiles": {col: _stat(table[col].to_numpy(dtype=float))
                       for col, _, _ in QUANTILE_METRICS},
         "units": {col: unit for col, _, unit in QUANTILE_METRICS},
@@ -199,6 +230,15 @@ def format_summary(summary: dict[str, Any]) -> str:
         cells = "".join(f"{'-':>11}" if q[k] is None else f"{q[k]:11.3e}"
                         for k in ("q05", "median", "q95", "max"))
         rows.append(f"{label + f' [{unit}]':26}{cells}")
+    if summary.get("cannot_rest"):
+        lo, hi = summary["resting_pitches_rad"]
+        rows.insert(3, f"{summary['cannot_rest']} plant(s) cannot rest at the reference's "
+                    f"lowest or highest pitch ({lo:.3f}, {hi:.3f} rad) within the voltage "
+                    "limit (no law holds them), "
+                    f"{summary['misses_that_cannot_rest']} of the "
+                    f"{summary['runs'] - round(summary['fraction_in_band'] * summary['runs'])}"
+                    f" misses; the others: "
+                    f"{100 * summary['fraction_in_band_of_plants_that_rest']:.1f} % in band")
     w = summary["worst_case"]
     if w["run"] is not None:
         rows.append(f"worst case: run {w['run']}, max|e| = {w['e_max_after_rad']:.3e} rad "
