@@ -204,10 +204,9 @@ def test_blas_stays_on_one_thread_until_the_last_running_batch_ends():
         return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
 
     before = blas_threads()
-    ONE_BLAS_THREAD.__enter__()
-    ONE_BLAS_THREAD.__enter__()
-    assert blas_threads() == {1}
-    ONE_BLAS_THREAD.__exit__(None, None, None)
-    assert blas_threads() == {1}
-    ONE_BLAS_THREAD.__exit__(None, None, None)
+    ONE_BLAS_THREAD.acquire()
+    with ONE_BLAS_THREAD:
+        assert blas_threads() == {1}
+    assert blas_threads() == {1}  # the first batch still runs
+    ONE_BLAS_THREAD.release()
     assert blas_threads() == before

@@ -43,7 +43,7 @@ class Planner:
         # a re-plan's linear algebra on one BLAS thread: OpenBLAS's own threads would fight
         # the loop and the rig for the cores (measured: 53 ms a plan beside a busy thread
         # with two BLAS threads, 31 ms with one, 24-27 ms alone)
-        ONE_BLAS_THREAD.__enter__()  # left in close()
+        ONE_BLAS_THREAD.acquire()  # released in close()
         warm = self.cstate.copy()  # compile (or load) it now, not at the first request
         warm[cr.REQ_FIRST] = 1.0
         cr.compute_request(warm, self.gains, self.p)
@@ -75,7 +75,7 @@ class Planner:
     def close(self) -> None:
         if self.active:
             self.pool.shutdown(wait=False, cancel_futures=True)
-            ONE_BLAS_THREAD.__exit__(None, None, None)
+            ONE_BLAS_THREAD.release()
 
     def stats(self) -> dict:
         """Plans computed beside the loop, their time (p50, max) and how many arrived after

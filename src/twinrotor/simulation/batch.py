@@ -103,8 +103,6 @@ def _rows(values: Any, n: int, width: int, what: str, pack: Callable | None = No
 _KERNEL_LOCK = threading.Lock()
 
 
-
-
 def _interruptible(kernel: Callable, args: tuple, threads: int) -> None:
     """``kernel(*args)`` on ``threads`` numba threads, in a thread of its own that this
     one waits for, so that Ctrl-C (and any signal handler) is seen within a fraction of a

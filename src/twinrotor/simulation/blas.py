@@ -35,7 +35,8 @@ class OneBlasThread:
         self.users = 0
         self.limits: Any = None
 
-    def __enter__(self) -> None:
+    def acquire(self) -> None:
+        """One more user: the first sets the limit."""
         with self.lock:
             if self.users == 0:
                 from threadpoolctl import threadpool_limits
@@ -46,12 +47,19 @@ class OneBlasThread:
                 self.limits = threadpool_limits(1, user_api="blas")
             self.users += 1
 
-    def __exit__(self, *exc: object) -> None:
+    def release(self) -> None:
+        """One user fewer: the last restores the limits found by the first."""
         with self.lock:
             self.users -= 1
             if self.users == 0:
                 self.limits.restore_original_limits()
                 self.limits = None
+
+    def __enter__(self) -> None:
+        self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
 
 ONE_BLAS_THREAD = OneBlasThread()
