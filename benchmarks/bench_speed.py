@@ -2,7 +2,7 @@
 
 Run:  python benchmarks/bench_speed.py            (full, about 10 min on 2 loaded cores)
       python benchmarks/bench_speed.py --quick    (20 s horizon, fewer repeats, ~2 min)
-      python benchmarks/bench_speed.py --goals    (the goals table only, ~11 min; --no-study: ~3)
+      python benchmarks/bench_speed.py --goals    (the goals table only, ~4 min; --no-study: ~2)
 
 Prints a table; with --out FILE also writes the raw figures as JSON (the README's come
 from --out benchmarks/results/speed.json). Figures
@@ -630,7 +630,7 @@ def main(argv: list[str] | None = None) -> int:
                     "cold start); with --out, also as JSON")
     ap.add_argument("--repeats", type=int, default=None, help="repeats (default 7, quick 3)")
     ap.add_argument("--no-study", action="store_true",
-                    help="--goals without cascade-robust's ±10 %% study (about 8 min)")
+                    help="--goals without cascade-robust's ±10 %% study (2 of its 4 min)")
     ap.add_argument("--out", type=Path, default=None,
                     help="also write the raw figures to this JSON file (default: print only)")
     args = ap.parse_args(argv)
