@@ -93,6 +93,16 @@ def test_lanes_equal_the_scalar_loop_bit_for_bit(varied_runs):
     _assert_same(*varied_runs)
 
 
+def test_one_thread_runs_both_loops_outside_the_threading_layer_bit_for_bit(varied_runs):
+    # threads=1: the serial kernels a Monte Carlo study runs side by side, one per thread
+    params, x0, options = _varied()
+    config = SimulationConfig(duration=1.5)
+    kwargs = {"params": params, "initial_states": x0, "options": options, "record_every": 7}
+    lanes, scalar = varied_runs
+    _assert_same(simulate_batch(config, lanes=True, threads=1, **kwargs), lanes)
+    _assert_same(simulate_batch(config, lanes=False, threads=1, **kwargs), scalar)
+
+
 def test_per_run_references_substeps_and_chunks():
     rng = np.random.default_rng(5)
     n = 40
