@@ -504,3 +504,22 @@ def test_plants_that_cannot_rest_at_the_references_pitch_are_counted_apart():
     assert s["misses_that_cannot_rest"] == (misses & ~expected).sum()
     assert s["fraction_in_band_of_plants_that_rest"] == pytest.approx(
         (~misses[expected]).mean())
+
+
+@pytest.mark.parametrize("horizon", [3.0, 0.0])
+def test_the_estimate_says_when_the_predictive_stage_is_not_in_it(monkeypatch, horizon):
+    # the probe times the first periods of the runs: the law alone, before the stage's
+    # supervisor may hand over (from supervise_after on), so its figure leaves it out
+    from twinrotor import montecarlo
+
+    cfg = from_dict({"simulation": {"duration": 20.0},
+                     "controller": {"kind": "cascade-robust",
+                                    "predictive": {"horizon": horizon}}})
+    settings = resolve_settings({"runs": 4, "after": 10.0})
+    draws = engine.draw(cfg, settings)
+    monkeypatch.setattr(engine, "probe", lambda *a, **k: 0.01)  # not what is tested here
+    lines: list[str] = []
+    montecarlo._announce(cfg, draws, 100, 2, [(0, 2), (2, 4)], [0, 1], True, False,
+                         lines.append)
+    assert "on this machine" in lines[0]
+    assert ("predictive stage's re-plans" in lines[0]) == (horizon > 0)

@@ -54,6 +54,7 @@ from twinrotor.folders import (
     read_manifest,
     write_manifest,
 )
+from twinrotor.simulation.blas import plans_ahead
 from twinrotor.simulation.run import resolve_config
 
 from . import engine
@@ -329,6 +330,9 @@ def _announce(cfg, draws, every, threads, bounds, todo, local: bool, plots: bool
         wall = engine.probe(cfg, draws, slice(lo, lo + size), steps, threads)
         seconds = wall / (size * steps) * runs * cfg.n_steps / side_by_side
         line += f", {limits.format_time(seconds)} on this machine"
+        if plans_ahead(cfg.controller):  # the probe's first periods are the law's alone
+            line += (" for the law, plus the predictive stage's re-plans on the plants it "
+                     "takes over (from supervise_after on: not in the probe)")
     announce(line)
 
 

@@ -17,9 +17,9 @@ from twinrotor.control import dispatch
 from twinrotor.control.base import ControllerDesign
 
 
-def plans_with_blas(design: ControllerDesign) -> bool:
-    """Whether the compiled loop of ``design`` calls BLAS: cascade-robust with its
-    predictive stage on."""
+def plans_ahead(design: ControllerDesign) -> bool:
+    """Whether ``design`` re-plans over a horizon (cascade-robust with its predictive stage
+    on), the one law whose compiled loop calls BLAS."""
     return design.kind == dispatch.CASCADE_ROBUST and getattr(design, "horizon", 0.0) > 0.0
 
 
@@ -65,4 +65,4 @@ class OneBlasThread:
 ONE_BLAS_THREAD = OneBlasThread()
 
 
-__all__ = ["ONE_BLAS_THREAD", "OneBlasThread", "plans_with_blas"]
+__all__ = ["ONE_BLAS_THREAD", "OneBlasThread", "plans_ahead"]

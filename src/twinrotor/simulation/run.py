@@ -22,7 +22,7 @@ from twinrotor.control.base import STATUS_MESSAGES, ControllerDesign, Controller
 from twinrotor.control.designs import CONTROLLERS
 from twinrotor.control.dispatch import Law
 from twinrotor.simulation import layout as L
-from twinrotor.simulation.blas import ONE_BLAS_THREAD, plans_with_blas
+from twinrotor.simulation.blas import ONE_BLAS_THREAD, plans_ahead
 from twinrotor.simulation.kernel import run_span, start_run
 from twinrotor.simulation.online_metrics import accumulate, finish_metrics, new_accumulators
 from twinrotor.simulation.step import (
@@ -304,7 +304,7 @@ def _run_in_chunks(cfg: SimulationConfig, record_every: int, keep_every: int,
     jit = time.perf_counter() - start
     wall = 0.0
     carry = start_run(opts)  # seeds the generator: nothing else may draw from it until the end
-    with ONE_BLAS_THREAD if plans_with_blas(cfg.controller) else contextlib.nullcontext():
+    with ONE_BLAS_THREAD if plans_ahead(cfg.controller) else contextlib.nullcontext():
         for r0 in range(0, rows, chunk_rows):
             r1 = min(rows, r0 + chunk_rows)
             k1 = r1 * record_every if r1 < rows else n + 1
