@@ -23,6 +23,7 @@ goes through its command line, as a rig user would:
 
     PYTHONPATH=src python benchmarks/foreign_rig.py [--variant NAME] [--work DIR]
         [--skip-closed-loop] [--no-structure] [--terms all] [--reuse-logs] [--reuse-id]
+        [--fallback-error RAD ...]
 
 Prints one table and writes ``benchmarks/results/foreign_rig_<variant>.json``.
 """
@@ -248,6 +249,9 @@ def main(argv=None) -> int:
                     help="identify without --structure (the staged fit's model)")
     ap.add_argument("--terms", help="identify --structure --terms NAMES (or 'all': every "
                     "structural term, those offered only when named too)")
+    ap.add_argument("--fallback-error", type=float, nargs="*", default=[], metavar="RAD",
+                    help="also run cascade-robust as shipped with [controller.predictive] "
+                    "fallback_error = RAD (one controller per value)")
     ap.add_argument("--reuse-logs", action="store_true",
                     help="keep the logs already in --work (skip recording)")
     ap.add_argument("--reuse-id", action="store_true",
@@ -260,6 +264,11 @@ def main(argv=None) -> int:
     for name, text in (("rig.toml", RIG_TABLE), ("kalman.toml", KALMAN),
                        ("no-plan.toml", NO_PLAN)):
         (work / name).write_text(text)
+    for value in a.fallback_error:  # the shipped stage, handing the plant back sooner
+        layer = work / f"fallback-{value:g}.toml"
+        layer.write_text(f"[controller.predictive]\nfallback_error = {value!r}\n")
+        CONTROLLERS[f"cascade-robust-fallback-{value:g}"] = (
+            ROOT / "configs" / "cascade-robust.toml", layer.name)
     hang = VARIANTS[a.variant].psi_h
     result: dict = {"variant": a.variant, "hanging_psi": hang, "work": str(work)}
     t0 = time.monotonic()
