@@ -240,27 +240,33 @@ def test_rollout_jacobian_is_the_rollouts_and_matches_its_forward_differences(x)
         assert np.all(jac[2 * s:2 * s + 2, later:n_seg] == 0.0)
 
 
-def test_plan_with_the_tangent_jacobian_ends_where_forward_differences_do() -> None:
-    # the solver as it was (forward-difference Jacobian, 1e-4 V) and as shipped, from the
-    # same start on the shipped horizon: the same cost to 1 %
+def _cold_start_cost(seg_steps: int, every: int, h: float, iterations: int,
+                     fd_eps: float | None = None, every_stage: bool = True) -> float:
+    """``plan``'s final cost on 60 segments of ``seg_steps`` RK4 steps of h, from every
+    voltage at 0.5 V, the beam at 0.2 rad, the main rotor at 200 rad/s."""
     p = Parameters().to_vector()
-    n_seg, seg_steps, every, h, weight = 60, 10, 4, 0.005, 0.03
+    n_seg = 60
     x0 = np.array([0.2, 0.0, 0.0, 0.0, 200.0, 0.0])
     ref = horizon.taylor_reference(np.array([0.35, 0.2, 0.0, 0.05, 0.0, 0.0]),
                                    n_seg * seg_steps + 1, h)
-    costs = []
-    for fd_eps in (None, 1e-4):
-        z = np.full(2 * n_seg, 0.5)
-        costs.append(horizon.plan(z, x0, np.zeros(4), ref, 0, 1, np.array([0.5, 0.5]), p,
-                                  n_seg, seg_steps, every, h, weight, 3, p[P.u_max],
-                                  np.empty((n_seg + 1, 6)), fd_eps))
-    assert costs[0] == pytest.approx(costs[1], rel=0.01)
+    z = np.full(2 * n_seg, 0.5)
+    return horizon.plan(z, x0, np.zeros(4), ref, 0, 1, np.array([0.5, 0.5]), p, n_seg,
+                        seg_steps, every, h, 0.03, iterations, p[P.u_max],
+                        np.empty((n_seg + 1, 6)), fd_eps, every_stage)
 
 
-def _once_per_step_error(x, h) -> float:
-    """Largest |A_once - A_exact| of one model step of h from x, where A_once is
-    step_jacobian's derivative with the model's derivative taken at the step's start
-    only (the planner's) and A_exact that of central differences of model_step."""
+def test_plan_with_the_tangent_jacobian_ends_where_forward_differences_do() -> None:
+    # the solver as it was (forward-difference Jacobian, 1e-4 V) and with the exact
+    # tangent, from the same start on the 5 ms horizon: the same cost to 1 %
+    tangent, fd = (_cold_start_cost(10, 4, 0.005, 3, fd_eps) for fd_eps in (None, 1e-4))
+    assert tangent == pytest.approx(fd, rel=0.01)
+
+
+def _once_per_step_error(x, h) -> tuple[float, float]:
+    """Largest |A_once - A_exact| of one model step of h from x, and largest |A_exact|,
+    where A_once is step_jacobian's derivative with the model's derivative taken at the
+    step's start only (the planner's) and A_exact that of central differences of
+    model_step."""
     p, acc = Parameters().to_vector(), np.array([0.3, -0.1, 20.0, -5.0])
     ab = np.empty((6, 8))
     got = x.copy()
@@ -268,7 +274,8 @@ def _once_per_step_error(x, h) -> float:
     expected = x.copy()
     horizon.model_step(expected, 1.1, -0.6, p, acc, h)
     np.testing.assert_array_equal(got, expected)  # the step itself is unchanged
-    return float(np.abs(ab - central_step_jacobian(x, 1.1, -0.6, p, acc, h)).max())
+    exact = central_step_jacobian(x, 1.1, -0.6, p, acc, h)
+    return float(np.abs(ab - exact).max()), float(np.abs(exact).max())
 
 
 @pytest.mark.parametrize("x", KINK_STATES[1:], ids=["rotors-both-ways", "rotors-reversed"])
@@ -276,10 +283,9 @@ def test_the_planners_step_derivative_is_the_exact_one_to_second_order_in_h(x) -
     # f' frozen at the step's start: A = I + h f' + O(h^2) as the exact tangent, so the
     # two differ by O(h^2) or less: at most a quarter when h halves (a first-order error
     # would halve); at the shipped 10 ms, by less than 0.1 % of the derivative's scale
-    errors = [_once_per_step_error(x, h) for h in (0.01, 0.005, 0.0025)]
-    assert 0.0 < errors[0] < 1e-3 * np.abs(central_step_jacobian(
-        x, 1.1, -0.6, Parameters().to_vector(), np.array([0.3, -0.1, 20.0, -5.0]),
-        0.01)).max()
+    (errors, scales) = zip(*(_once_per_step_error(x, h) for h in (0.01, 0.005, 0.0025)),
+                           strict=True)
+    assert 0.0 < errors[0] < 1e-3 * scales[0]
     for coarse, fine in itertools.pairwise(errors):
         assert coarse / fine > 3.5
 
@@ -290,17 +296,9 @@ def test_the_planners_derivative_reaches_the_exact_derivatives_minimum() -> None
     # rollout's whichever derivative guides the solver, so given the iterations to get
     # there, the planner's derivative ends at the exact one's minimum (and the forward
     # differences'), or lower
-    p = Parameters().to_vector()
-    n_seg, seg_steps, every, h, weight = 60, 5, 2, 0.01, 0.03
-    x0 = np.array([0.2, 0.0, 0.0, 0.0, 200.0, 0.0])
-    ref = horizon.taylor_reference(np.array([0.35, 0.2, 0.0, 0.05, 0.0, 0.0]),
-                                   n_seg * seg_steps + 1, h)
-    costs = {}
-    for name, fd_eps, every_stage in (("exact", None, True), ("planner", None, False),
-                                      ("fd", 1e-4, True)):
-        z = np.full(2 * n_seg, 0.5)
-        costs[name] = horizon.plan(z, x0, np.zeros(4), ref, 0, 1, np.array([0.5, 0.5]), p,
-                                   n_seg, seg_steps, every, h, weight, 20, p[P.u_max],
-                                   np.empty((n_seg + 1, 6)), fd_eps, every_stage)
+    costs = {name: _cold_start_cost(5, 2, 0.01, 20, fd_eps, every_stage)
+             for name, fd_eps, every_stage in (("exact", None, True),
+                                               ("planner", None, False),
+                                               ("fd", 1e-4, True))}
     assert costs["exact"] < 0.05 * 47.0  # converged, not stopped early
     assert costs["planner"] <= 1.01 * min(costs["exact"], costs["fd"])

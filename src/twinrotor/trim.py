@@ -44,15 +44,29 @@ class OperatingPoint:
         return self.state[4:6].copy()
 
 
+def _rest(psi: float, phi: float, p: np.ndarray) -> tuple[np.ndarray, str | None]:
+    """``rest_voltage``'s [omega_m, omega_t, u_m, u_t] at (psi, phi), and why no trim exists
+    there (None: one does): outside the stops, E(q) singular, or a voltage beyond u_max."""
+    out = np.empty(4)
+    if not p[P.psi_min] <= psi <= p[P.psi_max]:
+        return out, (f"psi = {psi:.4g} rad is outside the pitch stops "
+                     f"[{p[P.psi_min]:.4g}, {p[P.psi_max]:.4g}] rad")
+    if not p[P.phi_min] <= phi <= p[P.phi_max]:
+        return out, (f"phi = {phi:.4g} rad is outside the yaw stops "
+                     f"[{p[P.phi_min]:.4g}, {p[P.phi_max]:.4g}] rad")
+    if rest_voltage(psi, phi, p, out) != 0:
+        return out, f"E(q) is singular at psi = {psi:.4g} rad: no trim exists"
+    u, u_max = out[2:4], p[P.u_max]
+    if np.any(np.abs(u) > u_max):
+        return out, (f"holding psi = {psi:.4g} rad, phi = {phi:.4g} rad needs u_m = "
+                     f"{u[0]:.4g} V, u_t = {u[1]:.4g} V, outside the limit +-{u_max:.4g} V")
+    return out, None
+
+
 def can_rest(psi: float, phi: float, p: np.ndarray) -> bool:
     """Whether ``trim(psi, phi, p)`` exists, for a packed parameter vector ``p`` taken as
-    it is (no checks: the fast path of a study's thousand plants): (psi, phi) within the
-    stops, E(q) regular and both voltages within +-u_max."""
-    if not (p[P.psi_min] <= psi <= p[P.psi_max] and p[P.phi_min] <= phi <= p[P.phi_max]):
-        return False
-    out = np.empty(4)
-    return rest_voltage(psi, phi, p, out) == 0 and bool(
-        np.all(np.abs(out[2:4]) <= p[P.u_max]))
+    it is (no checks: the fast path of a study's thousand plants)."""
+    return _rest(psi, phi, p)[1] is None
 
 
 def trim(
@@ -67,27 +81,10 @@ def trim(
     psi, phi = float(psi), float(phi)
     if not (math.isfinite(psi) and math.isfinite(phi)):
         raise TrimError(f"psi and phi must be finite, got psi={psi!r}, phi={phi!r}")
-    if not p[P.psi_min] <= psi <= p[P.psi_max]:
-        raise TrimError(
-            f"psi = {psi:.4g} rad is outside the pitch stops "
-            f"[{p[P.psi_min]:.4g}, {p[P.psi_max]:.4g}] rad"
-        )
-    if not p[P.phi_min] <= phi <= p[P.phi_max]:
-        raise TrimError(
-            f"phi = {phi:.4g} rad is outside the yaw stops "
-            f"[{p[P.phi_min]:.4g}, {p[P.phi_max]:.4g}] rad"
-        )
-    out = np.empty(4)
-    status = rest_voltage(psi, phi, p, out)
-    if status != 0:
-        raise TrimError(f"E(q) is singular at psi = {psi:.4g} rad: no trim exists")
+    out, problem = _rest(psi, phi, p)
+    if problem is not None:
+        raise TrimError(problem)
     u = out[2:4]
-    u_max = p[P.u_max]
-    if np.any(np.abs(u) > u_max):
-        raise TrimError(
-            f"holding psi = {psi:.4g} rad, phi = {phi:.4g} rad needs u_m = {u[0]:.4g} V, "
-            f"u_t = {u[1]:.4g} V, outside the limit +-{u_max:.4g} V"
-        )
     state = np.array([psi, phi, 0.0, 0.0, out[0], out[1]])
     state.setflags(write=False)
     voltage = u.copy()

@@ -117,8 +117,8 @@ def step_jacobian(x, u_m: float, u_t: float, p, acc, h: float, ab, work,
     so dk_s = f'(y_s) (dx + c_s h dk_{s-1}) (+ df/du). With ``every_stage`` off, f' is
     taken at the first stage's point x for all four (one set of differences in place of
     four, the cheaper derivative the planner uses): the exact tangent of RK4 on the model
-    linearised at x, which differs from the step's own derivative by O(h^2). f' comes from one-sided
-    differences of the rhs at each stage, one state or voltage at a time. The rhs has
+    linearised at x, which differs from the step's own derivative by O(h^2). f' comes from
+    one-sided differences of the rhs, one state or voltage at a time. The rhs has
     kinks where a velocity or a rotor speed crosses zero (the Coulomb sgn of Eq. 49, the
     direction-dependent thrust and drag coefficients): those four states are perturbed
     away from zero, so that both points lie on the stage's side of the kink and no

@@ -172,13 +172,13 @@ def iter_local(cfg: SimulationConfig, draws: Draws, bounds: list[tuple[int, int]
     or, side by side (``side_by_side``), as they finish."""
     todo = list(range(len(bounds)) if only is None else only)
     workers = threads or numba.get_num_threads()
+    parallel = side_by_side(len(todo), workers)
 
     def run(i: int) -> ChunkOutput:
         lo, hi = bounds[i]
         return run_chunk(cfg, draws.params[lo:hi], draws.initial_states[lo:hi],
                          draws.options[lo:hi], every, 1 if parallel else threads)
 
-    parallel = side_by_side(len(todo), workers)
     if not parallel:
         for i in todo:
             yield i, run(i)
