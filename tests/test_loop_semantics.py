@@ -80,6 +80,37 @@ def test_compiled_delay_equals_the_python_path_bit_for_bit():
     assert np.all(compiled["u_m"][:4] == 0.0) and compiled["u_m"][4] != 0.0
 
 
+@pytest.mark.parametrize("tables", [
+    {},  # the plant's state and parameters: the law shares the plant's model terms
+    {"controller": {"kind": "cascade", "parameters": {"C_c": 0.017, "m_tr": 0.23}}},
+    {"sensors": {"noise_psi": 1e-3}},
+    {"sensors": {"bias_omega_m": 0.5}},
+    {"estimator": {"kind": "kalman"}, "sensors": {"resolution_psi": 2 * math.pi / 4096}},
+], ids=["shared", "other parameters", "noisy", "tacho bias", "estimated rates"])
+def test_the_compiled_cascade_equals_the_python_path_whether_or_not_it_shares_terms(tables):
+    """The compiled loop hands the cascade the model terms it computed for the plant's
+    first RK4 stage when the law sees the plant's state and parameters bit for bit; the
+    Python path (``SampledController``) never does. A law that took the plant's terms
+    at another state or with other parameters would differ from the Python path here."""
+    cfg = resolve_config({"simulation": {"duration": 3.0}, **tables})
+    compiled = tr.simulate(cfg)
+    python = tr.simulate(cfg, controller=cfg.controller.sampled(cfg.reference, cfg.dt))
+    np.testing.assert_array_equal(compiled.record, python.record)
+    assert compiled["u_m"][1] != 0.0  # the law ran
+
+
+def test_same_value_tells_signed_zeros_and_nan_apart():
+    from twinrotor.simulation.step import same_value, same_vector
+
+    assert same_value(1.5, 1.5) and same_value(-0.0, -0.0)
+    assert not same_value(0.0, -0.0) and not same_value(-0.0, 0.0)
+    assert not same_value(math.nan, math.nan) and not same_value(1.0, np.nextafter(1.0, 2))
+    a = np.array([0.0, 1.0, -2.0])
+    assert same_vector(a, a.copy())
+    assert not same_vector(a, a[:2]) and not same_vector(a, np.array([0.0, 1.0, -2.5]))
+    assert not same_vector(a, np.array([-0.0, 1.0, -2.0]))
+
+
 # -- sensors -------------------------------------------------------------------------
 def test_encoder_rounds_to_the_nearest_count():
     r = 2 * math.pi / 256

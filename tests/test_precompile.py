@@ -20,7 +20,7 @@ from twinrotor.simulation.run import resolve_config
 pytestmark = pytest.mark.slow
 
 # the kernels the helper compiles, as numba names their cache files
-CALLEES = ("estimate_rates", "rk4_step", "accumulate", "finish_metrics")
+CALLEES = ("estimate_rates", "rk4_step_from", "accumulate", "finish_metrics")
 LANE_PHASES = ("_advance", "_control")
 
 
@@ -34,7 +34,7 @@ NOISY = {"sensors": {"noise_psi": 1e-4}}
 RUNS = {
     "cascade": ({"controller": {"kind": "cascade"}},
                 "twinrotor.simulate({'controller': {'kind': 'cascade'}}, duration=0.01)",
-                False, (*CALLEES, "cascade_law"), "span_loop"),
+                False, (*CALLEES, "cascade_law_sharing"), "span_loop"),
     "cascade-robust noisy batch": (
         {"controller": {"kind": "cascade-robust"}, **NOISY},
         f"twinrotor.simulate_batch({{'controller': {{'kind': 'cascade-robust'}}, **{NOISY}}}, "

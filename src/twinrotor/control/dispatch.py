@@ -29,7 +29,7 @@ from numba.extending import (
     unbox,
 )
 
-from twinrotor.control.cascade import cascade_law
+from twinrotor.control.cascade import cascade_law, cascade_law_sharing
 from twinrotor.control.cascade_plus import cascade_plus_law
 from twinrotor.control.cascade_robust import STATE_SLOTS, cascade_robust_law
 from twinrotor.control.lqr import lqr_law
@@ -174,6 +174,30 @@ def _law_step(law, t, x, ref, gains, p, cstate, dt, diag):
             return controller_step(law, t, x, ref, gains, p, cstate, dt, diag)
         return impl
     return _law_of_kind(law, LAWS)
+
+
+def law_step_sharing(law: Law, t: float, x, ref, gains, p, cstate, dt: float, diag, terms,
+                     shared: bool):
+    """``law_step``, handing the law the model terms at x (``model.plant.state_terms``)
+    that the closed loop computed for the plant: ``shared`` says that x and p are the
+    plant's state and parameters bit for bit. The cascade then reads its M, C, G, F, the
+    cable and Gamma from ``terms`` (``cascade.cascade_law_sharing``, the same result);
+    the other laws compute their own."""
+    return controller_step(law.kind, t, x, ref, gains, p, cstate, dt, diag)
+
+
+@overload(law_step_sharing, inline="always")
+def _law_step_sharing(law, t, x, ref, gains, p, cstate, dt, diag, terms, shared):
+    if isinstance(law, LawType) and law.kind == CASCADE:
+        def impl(law, t, x, ref, gains, p, cstate, dt, diag, terms, shared):
+            return cascade_law_sharing(x, ref, gains, p, diag, terms, shared)
+        return impl
+    if _law_step(law, t, x, ref, gains, p, cstate, dt, diag) is None:
+        return None
+
+    def impl_ignoring_terms(law, t, x, ref, gains, p, cstate, dt, diag, terms, shared):
+        return law_step(law, t, x, ref, gains, p, cstate, dt, diag)
+    return impl_ignoring_terms
 
 
 def lane_law_step(law: Law, t: float, x, ref, gains, p, cstate, dt: float, diag):

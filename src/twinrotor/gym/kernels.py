@@ -25,7 +25,7 @@ from twinrotor.gym.config import (
     CFG_W_U,
 )
 from twinrotor.model import layout as P
-from twinrotor.model.plant import saturate
+from twinrotor.model.plant import NO_TERMS, saturate
 from twinrotor.references import reference_kernel
 from twinrotor.simulation.step import hold
 
@@ -67,7 +67,7 @@ def env_step(x, a_m: float, a_t: float, p, ref_kind: int, ref_vec, k: int, cfg, 
     u_t = saturate(a_t * cfg[CFG_ACTION_SCALE], u_max)
     u[0] = u_m
     u[1] = u_t
-    hold(x, u_m, u_t, p, 0.0, 0.0, dt / substeps, substeps, work)
+    hold(x, u_m, u_t, p, 0.0, 0.0, dt / substeps, substeps, 0, NO_TERMS, False)
     observe(x, ref_kind, ref_vec, (k + 1) * dt, low, high, ref, obs)
     e_psi = x[0] - ref[0]
     e_phi = x[1] - ref[1]

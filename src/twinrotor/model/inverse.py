@@ -53,9 +53,15 @@ def solve_rotor_speeds(psi: float, dphi: float, w_psi: float, w_phi: float, w_m:
     (Eqs. 61 and 64 with the structural terms: E11 times the gyroscopic factor at the yaw
     rate dphi, omega* = ``rotor_speed`` of each Omega). The paper's Eq. 61 and Eq. 64,
     bit for bit, when the terms are zero."""
-    c = sin_cos(psi)[1]
-    om_m, om_t, status = _solve_scaled(psi, gyroscopic_scale(c, dphi, p), w_psi, w_phi,
-                                       w_m, w_t, p)
+    return rotor_speeds_at(sin_cos(psi)[1], dphi, w_psi, w_phi, w_m, w_t, p)
+
+
+@inline_kernel
+def rotor_speeds_at(c: float, dphi: float, w_psi: float, w_phi: float, w_m: float,
+                    w_t: float, p):
+    """``solve_rotor_speeds`` from c = cos psi (which the caller has already)."""
+    om_m, om_t, status = _solve_at(c, gyroscopic_scale(c, dphi, p), w_psi, w_phi, w_m, w_t,
+                                   p)
     return (rotor_speed(om_m, p[P.b_m_pos], p[P.b_m_neg]),
             rotor_speed(om_t, p[P.b_t_pos], p[P.b_t_neg]), status)
 
@@ -64,7 +70,13 @@ def solve_rotor_speeds(psi: float, dphi: float, w_psi: float, w_phi: float, w_m:
 def _solve_scaled(psi: float, e11_scale: float, w_psi: float, w_phi: float, w_m: float,
                   w_t: float, p):
     """``solve_rotor_thrusts`` with E11 multiplied by ``e11_scale``."""
-    c = sin_cos(psi)[1]
+    return _solve_at(sin_cos(psi)[1], e11_scale, w_psi, w_phi, w_m, w_t, p)
+
+
+@inline_kernel
+def _solve_at(c: float, e11_scale: float, w_psi: float, w_phi: float, w_m: float,
+              w_t: float, p):
+    """``_solve_scaled`` from c = cos psi."""
     if abs(c) < COS_PSI_MIN:
         return 0.0, 0.0, STATUS_SINGULAR_E
     # the first consistent pattern, in a loop without an early exit: LLVM unrolls it into

@@ -135,10 +135,25 @@ def cable_and_reaction_torque(
     a reaction of the main rotor on the yaw linear in its speed (the paper's, C_Rm
     Omega_m cos psi, is in E(q) Omega). The quadratic and cubic cable and the linear
     reaction are structural terms, zero by default."""
-    t_psi = -p[P.k_gt] * domega_t
+    return reaction_torque(c, cable_torque(phi, p), omega_m, domega_m, domega_t, p)
+
+
+@leaf_kernel
+def cable_torque(phi: float, p) -> float:
+    """The cable's torque on the yaw, N m (Eq. 53): C_c d + C_c2 d^2 + C_c3 d^3 with
+    d = phi - phi_0 (C_c2 and C_c3 structural terms, zero by default)."""
     d = phi - p[P.phi_0]
-    t_phi = (p[P.C_c] * d + (p[P.C_c2] + p[P.C_c3] * d) * d * d
-             + (p[P.C_Rm_lin] * omega_m - p[P.k_gm] * domega_m) * c)
+    return p[P.C_c] * d + (p[P.C_c2] + p[P.C_c3] * d) * d * d
+
+
+@leaf_kernel
+def reaction_torque(c: float, cable: float, omega_m: float, domega_m: float,
+                    domega_t: float, p) -> tuple[float, float]:
+    """T of Eq. 53 from the cable's torque (``cable_torque``): the tail rotor's reaction
+    -k_gt omega_dot_t on pitch, cable + (C_Rm_lin omega_m - k_gm omega_dot_m) cos psi on
+    yaw."""
+    t_psi = -p[P.k_gt] * domega_t
+    t_phi = cable + (p[P.C_Rm_lin] * omega_m - p[P.k_gm] * domega_m) * c
     return t_psi, t_phi
 
 

@@ -28,16 +28,17 @@ own row of Eq. 45. ``rk4_step`` takes the lock; with ``LOCK_NONE`` it evaluates
 from __future__ import annotations
 
 from twinrotor.model import layout as P
-from twinrotor.model.electrical import rotor_acceleration
+from twinrotor.model.electrical import gamma_terms
 from twinrotor.model.jit import inline_kernel, leaf_kernel
 from twinrotor.model.mechanical import (
-    cable_and_reaction_torque,
+    cable_torque,
     coriolis_matrix,
     friction_torque,
     gravity_torque,
     gyroscopic_scale,
     input_matrix,
     mass_matrix,
+    reaction_torque,
     rotor_loads,
 )
 from twinrotor.model.trig import sin_cos
@@ -58,6 +59,28 @@ def saturate(u: float, u_max: float) -> float:
 
 
 @inline_kernel
+def state_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_t: float, p):
+    """The model terms at a state that do not depend on the voltage, as one tuple:
+    (sin psi, cos psi, E11 (times the gyroscopic factor), E12, E21, E22 at the rotors'
+    directions, Omega_m, Omega_t, C11, C12, C21, C22, F_psi, F_phi, G_psi, the cable
+    torque, M11, M12, M22, Gamma_m, Gamma_t) of Eqs. 11 and 46-53.
+
+    The closed loop computes them once at the sampled state when the controller and the
+    plant's first RK4 stage see the same state and parameters (``simulation.step``): the
+    cascade (Eqs. 59-61) reads its M, C, G, F, cable and Gamma from here."""
+    s, c = sin_cos(psi)
+    e11, e12, e21, e22 = input_matrix(c, w_m >= 0.0, w_t >= 0.0, p)
+    e11 = e11 * gyroscopic_scale(c, dphi, p)
+    om_m, om_t = rotor_loads(w_m, w_t, p)
+    c11, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
+    f_psi, f_phi = friction_torque(dpsi, dphi, p)
+    m11, m12, m22 = mass_matrix(s, c, p)
+    g_m, g_t = gamma_terms(w_m, w_t, p)
+    return (s, c, e11, e12, e21, e22, om_m, om_t, c11, c12, c21, c22, f_psi, f_phi,
+            gravity_torque(s, c, p), cable_torque(phi, p), m11, m12, m22, g_m, g_t)
+
+
+@inline_kernel
 def _eq45_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_t: float,
                 u_m: float, u_t: float, p, tau_psi: float, tau_phi: float):
     """Both sides of Eq. 45 at x: (r_psi, r_phi, M11, M12, M22, omega_dot_m, omega_dot_t),
@@ -68,22 +91,26 @@ def _eq45_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_
     The state comes in as scalars: the integrator keeps the state and the stage
     derivatives in registers instead of writing and re-reading arrays that could alias
     ``p``."""
-    u_max = p[P.u_max]
-    dw_m, dw_t = rotor_acceleration(w_m, w_t, saturate(u_m, u_max), saturate(u_t, u_max), p)
+    return eq45_from_terms(state_terms(psi, phi, dpsi, dphi, w_m, w_t, p), dpsi, dphi, w_m,
+                           u_m, u_t, p, tau_psi, tau_phi)
 
-    s, c = sin_cos(psi)
-    e11, e12, e21, e22 = input_matrix(c, w_m >= 0.0, w_t >= 0.0, p)
-    e11 = e11 * gyroscopic_scale(c, dphi, p)
-    om_m, om_t = rotor_loads(w_m, w_t, p)
-    c11, c12, c21, c22 = coriolis_matrix(s, c, dpsi, dphi, p)
-    f_psi, f_phi = friction_torque(dpsi, dphi, p)
-    t_psi, t_phi = cable_and_reaction_torque(c, phi, w_m, dw_m, dw_t, p)
+
+@inline_kernel
+def eq45_from_terms(terms, dpsi: float, dphi: float, w_m: float, u_m: float, u_t: float, p,
+                    tau_psi: float, tau_phi: float):
+    """``_eq45_terms`` from the state's ``state_terms``: the voltage's part (Eq. 9, the
+    reaction torques of Eq. 53) and the sums of Eq. 45."""
+    (_, c, e11, e12, e21, e22, om_m, om_t, c11, c12, c21, c22, f_psi, f_phi, grav, cable,
+     m11, m12, m22, g_m, g_t) = terms
+    u_max = p[P.u_max]
+    dw_m = p[P.n_m] * saturate(u_m, u_max) + g_m  # Eq. 9
+    dw_t = p[P.n_t] * saturate(u_t, u_max) + g_t
+    t_psi, t_phi = reaction_torque(c, cable, w_m, dw_m, dw_t, p)
     r_psi = (
         e11 * om_m + e12 * om_t - (c11 * dpsi + c12 * dphi)
-        - gravity_torque(s, c, p) - f_psi - t_psi + tau_psi
+        - grav - f_psi - t_psi + tau_psi
     )
     r_phi = e21 * om_m + e22 * om_t - (c21 * dpsi + c22 * dphi) - f_phi - t_phi + tau_phi
-    m11, m12, m22 = mass_matrix(s, c, p)
     return r_psi, r_phi, m11, m12, m22, dw_m, dw_t
 
 
@@ -179,8 +206,16 @@ def _rhs(x0: float, x1: float, x2: float, x3: float, x4: float, x5: float, u_m: 
          u_t: float, p, tau_psi: float, tau_phi: float, lock: int):
     """dx/dt with the lock: one evaluation of Eq. 45's terms (one inlined copy per RK4
     stage), then the free or the locked derivative."""
-    r_psi, r_phi, m11, m12, m22, dw_m, dw_t = _eq45_terms(x0, x1, x2, x3, x4, x5, u_m, u_t,
-                                                          p, tau_psi, tau_phi)
+    return _rhs_from(state_terms(x0, x1, x2, x3, x4, x5, p), x0, x1, x2, x3, x4, x5, u_m,
+                     u_t, p, tau_psi, tau_phi, lock)
+
+
+@inline_kernel
+def _rhs_from(terms, x0: float, x1: float, x2: float, x3: float, x4: float, x5: float,
+              u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, lock: int):
+    """``_rhs`` from the state's ``state_terms``."""
+    r_psi, r_phi, m11, m12, m22, dw_m, dw_t = eq45_from_terms(terms, x2, x3, x4, u_m, u_t,
+                                                              p, tau_psi, tau_phi)
     if lock == LOCK_NONE:
         return _free_derivative(x0, x1, x2, x3, r_psi, r_phi, m11, m12, m22, dw_m, dw_t, p)
     return _locked_derivative(x0, x1, x2, x3, r_psi, r_phi, m11, m22, dw_m, dw_t, p, lock)
@@ -259,16 +294,29 @@ def rk4_stage(stage: int, h: float, x0: float, x1: float, x2: float, x3: float, 
     return d0, d1, d2, d3, d4, d5, s0, s1, s2, s3, s4, s5
 
 
+NO_TERMS = (0.0,) * 21  # the first stage's terms when the caller has none (``rk4_step``)
+
+
 @leaf_kernel
 def rk4_step(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float, work,
              lock: int = 0) -> None:
     """One classic RK4 step of length h (s) in place on x, then the stop impacts.
 
-    ``lock`` pins axes (``LOCK_*``, see ``plant_rhs_locked``). The stages live in scalars
-    (``_rhs``, inlined: one copy in a loop over the stages, for compile time); ``work`` is
-    no longer used and stays in the signature for the callers. Same operations, same
-    order as the array form: x + (h/2) k1, x + (h/2) k2, x + h k3,
-    x + h/6 (k1 + 2 k2 + 2 k3 + k4).
+    ``lock`` pins axes (``LOCK_*``, see ``plant_rhs_locked``); ``work`` is no longer used
+    and stays in the signature for the callers. ``rk4_step_from`` without the first
+    stage's terms."""
+    rk4_step_from(x, NO_TERMS, False, u_m, u_t, p, tau_psi, tau_phi, h, lock)
+
+
+@leaf_kernel
+def rk4_step_from(x, terms0, have_terms0: bool, u_m: float, u_t: float, p, tau_psi: float,
+                  tau_phi: float, h: float, lock: int) -> None:
+    """``rk4_step``, the first stage taking ``terms0`` (``state_terms`` at x with p) when
+    ``have_terms0``: the closed loop computed them already for its controller.
+
+    The stages live in scalars (``_rhs_from``, inlined: one copy in a loop over the
+    stages, for compile time). Same operations, same order as the array form:
+    x + (h/2) k1, x + (h/2) k2, x + h k3, x + h/6 (k1 + 2 k2 + 2 k3 + k4).
 
     The loop's body is ``rk4_stage`` written out: calling that inline kernel here takes
     2 s more to compile (a first run's cold start); ``tests/test_lanes.py`` compares the
@@ -285,11 +333,15 @@ def rk4_step(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: fl
         # x itself at the first stage (not x + 0 * d, which would turn -0.0 into 0.0)
         f = h if stage == 3 else hh
         first = stage == 0
-        d0, d1, d2, d3, d4, d5 = _rhs(
-            x0 if first else x0 + f * d0, x1 if first else x1 + f * d1,
-            x2 if first else x2 + f * d2, x3 if first else x3 + f * d3,
-            x4 if first else x4 + f * d4, x5 if first else x5 + f * d5,
-            u_m, u_t, p, tau_psi, tau_phi, lock)
+        y0 = x0 if first else x0 + f * d0
+        y1 = x1 if first else x1 + f * d1
+        y2 = x2 if first else x2 + f * d2
+        y3 = x3 if first else x3 + f * d3
+        y4 = x4 if first else x4 + f * d4
+        y5 = x5 if first else x5 + f * d5
+        terms = terms0 if first and have_terms0 else state_terms(y0, y1, y2, y3, y4, y5, p)
+        d0, d1, d2, d3, d4, d5 = _rhs_from(terms, y0, y1, y2, y3, y4, y5, u_m, u_t, p,
+                                           tau_psi, tau_phi, lock)
         if first:
             s0, s1, s2, s3, s4, s5 = d0, d1, d2, d3, d4, d5
         elif stage == 3:

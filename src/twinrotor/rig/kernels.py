@@ -15,6 +15,7 @@ from twinrotor.config import SimulationConfig
 from twinrotor.control.dispatch import law_step
 from twinrotor.model import layout as P
 from twinrotor.model.jit import leaf_kernel
+from twinrotor.model.plant import NO_TERMS
 from twinrotor.references import reference_on_grid
 from twinrotor.rig.protocol import Measurement
 from twinrotor.simulation import layout as L
@@ -58,7 +59,7 @@ def plant_period(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int,
     then the sensors at t_{k+1}. Returns (applied u_m, applied u_t, status)."""
     a_m, a_t = delay_and_saturate(k, u_m, u_t, scratch[SCRATCH_QUEUE], p[P.u_max])
     status = record_and_advance(k, a_m, a_t, x, p, dt, substeps, opts, noisy, scratch,
-                                scratch[SCRATCH_ROW], True)
+                                scratch[SCRATCH_ROW], True, NO_TERMS, False)
     return a_m, a_t, status
 
 

@@ -42,6 +42,7 @@ from twinrotor.simulation.step import (
     SCRATCH_ROW,
     closed_loop_period,
     new_scratch,
+    same_vector,
     seed_noise,
 )
 
@@ -86,12 +87,19 @@ def span_loop(k0, k1, x, p, controller, reference, timing, opts, record_every, r
     u_max = p[P.u_max]
     settle = opts[OPT_SETTLE_TIME]
     band = opts[OPT_BAND]
-    row0 = (k0 + record_every - 1) // record_every if record_every > 0 else 0
+    shares_params = same_vector(p, controller[2])
+    # the next recorded sample and its row, counted (no integer division per sample)
+    next_k = -(-k0 // record_every) * record_every if record_every > 0 else k1
+    next_row = 0
     for k in range(k0, k1):
-        recording = record_every > 0 and k % record_every == 0
-        row = record[k // record_every - row0] if recording else scratch[SCRATCH_ROW]
+        if k == next_k:
+            row = record[next_row]
+            next_row += 1
+            next_k += record_every
+        else:
+            row = scratch[SCRATCH_ROW]
         status = closed_loop_period(k, x, p, controller, reference, dt, substeps, opts, noisy,
-                                    scratch, row, k < n_steps)
+                                    scratch, row, k < n_steps, shares_params)
         if status != STATUS_OK:
             return status, k + 1 if status == STATUS_DIVERGED else k
         if k < n_steps:

@@ -154,8 +154,9 @@ def compile_callees(spec: dict[str, Any]) -> None:
     estimator (1 s to compile), the law (2.5 s for the cascade), the RK4 step (3 s) and
     the accumulators (1 s) at about the same time; the largest come first, the
     estimator, which the loop reaches first, last."""
+    from twinrotor.control.cascade import cascade_law_sharing
     from twinrotor.control.dispatch import DIAG_SIZE, LAWS
-    from twinrotor.model.plant import rk4_step
+    from twinrotor.model.plant import rk4_step_from, state_terms
     from twinrotor.simulation import estimators
     from twinrotor.simulation.layout import N_METRICS, N_SIGNALS
     from twinrotor.simulation.online_metrics import N_ACC, accumulate, finish_metrics
@@ -167,12 +168,15 @@ def compile_callees(spec: dict[str, Any]) -> None:
     dt = float(spec["dt"])
     x = np.array([0.1, 0.0, 0.0, 0.0, 100.0, 50.0])
     diag = np.full(DIAG_SIZE, np.nan)
-    rk4_step(x.copy(), 0.0, 0.0, p, 0.0, 0.0, dt / spec["substeps"], np.empty((5, 6)),
-             np.int64(0))
+    terms = state_terms.py_func(*x, p)  # a tuple of floats, as the loop passes it
+    rk4_step_from(x.copy(), terms, True, 0.0, 0.0, p, 0.0, 0.0, dt / spec["substeps"],
+                  np.int64(0))
     for law in spec["laws"]:
-        LAWS[law["kind"]](0.0, x.copy(), np.zeros(6), vector(law["gains"]),
-                          vector(law["controller_params"]), vector(law["controller_state"]),
-                          dt, diag)  # fmt: skip
+        args = (x.copy(), np.zeros(6), vector(law["gains"]), vector(law["controller_params"]))
+        if law["kind"] == CASCADE:  # the loop hands the cascade the plant's terms
+            cascade_law_sharing(*args, diag, terms, True)
+        else:
+            LAWS[law["kind"]](0.0, *args, vector(law["controller_state"]), dt, diag)
     acc, row = np.zeros(N_ACC), np.zeros(N_SIGNALS)
     accumulate(acc, np.int64(0), row, 2.5, 20.0, 0.01)
     finish_metrics(acc, np.int64(1), dt, np.empty(N_METRICS))

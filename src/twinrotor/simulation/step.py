@@ -39,10 +39,10 @@ import math
 import numpy as np
 from numba import njit
 
-from twinrotor.control.dispatch import DIAG_SIZE, law_step
+from twinrotor.control.dispatch import DIAG_SIZE, law_step_sharing
 from twinrotor.model import layout as P
 from twinrotor.model.jit import inline_kernel, leaf_kernel
-from twinrotor.model.plant import rk4_step, saturate
+from twinrotor.model.plant import NO_TERMS, rk4_step_from, saturate, state_terms
 from twinrotor.references import MAX_SINES, reference_on_grid
 from twinrotor.simulation import estimators
 from twinrotor.simulation.layout import (
@@ -144,6 +144,8 @@ def delay_and_saturate(k: int, raw_m: float, raw_t: float, queue, u_max: float):
     """The voltage applied over period k: the command of period k - d (d = len(queue) - 1,
     0 V before the first one), saturated at +-u_max."""
     d = queue.shape[0] - 1
+    if d == 0:  # no delay: no line (and no integer division) to go through
+        return saturate(raw_m, u_max), saturate(raw_t, u_max)
     slot = k % (d + 1)
     queue[slot, 0] = raw_m
     queue[slot, 1] = raw_t
@@ -155,25 +157,29 @@ def delay_and_saturate(k: int, raw_m: float, raw_t: float, queue, u_max: float):
 
 @inline_kernel
 def hold(x, u_m: float, u_t: float, p, tau_psi: float, tau_phi: float, h: float,
-         substeps: int, work, lock: int = 0) -> None:
+         substeps: int, lock: int, terms0, have_terms0: bool) -> None:
     """The plant over one period with the voltage held: ``substeps`` RK4 steps of h,
-    with the axes ``lock`` pins (``model.plant.LOCK_*``) held."""
-    for _ in range(substeps):
-        rk4_step(x, u_m, u_t, p, tau_psi, tau_phi, h, work, lock)
+    with the axes ``lock`` pins (``model.plant.LOCK_*``) held. ``terms0``: the model
+    terms at x (``model.plant.state_terms``), if ``have_terms0``, for the first stage."""
+    for i in range(substeps):
+        rk4_step_from(x, terms0, have_terms0 and i == 0, u_m, u_t, p, tau_psi, tau_phi, h,
+                      lock)
 
 
 @inline_kernel
 def record_and_advance(k: int, u_m: float, u_t: float, x, p, dt: float, substeps: int, opts,
-                       noisy: bool, scratch, row, advance: bool) -> int:
+                       noisy: bool, scratch, row, advance: bool, terms0,
+                       have_terms0: bool) -> int:
     """The record row of sample k (``write_row``), then (if ``advance``) the plant from t_k
-    to t_{k+1} under the applied voltage (u_m, u_t). Returns STATUS_OK or STATUS_DIVERGED."""
+    to t_{k+1} under the applied voltage (u_m, u_t), from the terms at x ``terms0`` if
+    ``have_terms0``. Returns STATUS_OK or STATUS_DIVERGED."""
     write_row(k, u_m, u_t, x, dt, opts, scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF],
               scratch[SCRATCH_DIAG], row)
     if not advance:
         return STATUS_OK
     tau_psi, tau_phi = disturbance(opts, noisy)
-    hold(x, u_m, u_t, p, tau_psi, tau_phi, dt / substeps, substeps, scratch[SCRATCH_WORK],
-         int(opts[OPT_LOCK]))
+    hold(x, u_m, u_t, p, tau_psi, tau_phi, dt / substeps, substeps, int(opts[OPT_LOCK]),
+         terms0, have_terms0)
     return divergence_status(x)
 
 
@@ -229,7 +235,22 @@ def actuate_and_advance(k: int, raw_m: float, raw_t: float, x, p, dt: float, sub
     """Step 3 for a raw command: delay, saturation, then ``record_and_advance``."""
     u_m, u_t = delay_and_saturate(k, raw_m, raw_t, scratch[SCRATCH_QUEUE], p[P.u_max])
     return record_and_advance(k, u_m, u_t, x, p, dt, substeps, opts, noisy, scratch, row,
-                              advance)
+                              advance, NO_TERMS, False)
+
+
+@inline_kernel
+def same_value(a: float, b: float) -> bool:
+    """a and b are the same float, bit for bit (0.0 and -0.0 differ; NaN is never same)."""
+    return a == b and (a != 0.0 or math.copysign(1.0, a) == math.copysign(1.0, b))
+
+
+@inline_kernel
+def same_vector(a, b) -> bool:
+    """Two vectors of the same length holding the same floats bit for bit."""
+    same = a.shape[0] == b.shape[0]
+    for i in range(a.shape[0] if same else 0):
+        same = same and same_value(a[i], b[i])
+    return same
 
 
 @inline_kernel
@@ -241,27 +262,50 @@ def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bo
     ``control.dispatch.Law`` (the kernels compile for its kind only), ``reference`` =
     (kind, vector).
     """
-    law, gains, p_ctrl, cstate = controller
-    sense(k, x, reference, dt, opts, noisy, scratch)
-    estimate_rates(k, dt, opts, scratch)
-    raw_m, raw_t, status = law_step(
-        law, k * dt, scratch[SCRATCH_MEASURED], scratch[SCRATCH_REF], gains, p_ctrl, cstate,
-        dt, scratch[SCRATCH_DIAG],
-    )
-    u_m, u_t = delay_and_saturate(k, raw_m, raw_t, scratch[SCRATCH_QUEUE], p[P.u_max])
+    u_m, u_t, status, _ = command_and_terms(k, x, p, controller, reference, dt, opts, noisy,
+                                            scratch, False)
     return u_m, u_t, status
 
 
 @inline_kernel
+def command_and_terms(k: int, x, p, controller, reference, dt: float, opts, noisy: bool,
+                      scratch, shares_params: bool):
+    """``held_command`` and the model terms at x with p (``model.plant.state_terms``), as
+    (u_m, u_t, status, terms).
+
+    The terms are the plant's first RK4 stage's; when the controller's parameters are the
+    plant's (``shares_params``) and the sensors reported x itself, bit for bit, the law
+    takes them too instead of computing them again (``dispatch.law_step_sharing``).
+    """
+    law, gains, p_ctrl, cstate = controller
+    sense(k, x, reference, dt, opts, noisy, scratch)
+    estimate_rates(k, dt, opts, scratch)
+    xm = scratch[SCRATCH_MEASURED]
+    terms = state_terms(x[0], x[1], x[2], x[3], x[4], x[5], p)
+    shared = shares_params
+    for i in range(6):
+        shared = shared and same_value(xm[i], x[i])
+    raw_m, raw_t, status = law_step_sharing(
+        law, k * dt, xm, scratch[SCRATCH_REF], gains, p_ctrl, cstate, dt,
+        scratch[SCRATCH_DIAG], terms, shared,
+    )
+    u_m, u_t = delay_and_saturate(k, raw_m, raw_t, scratch[SCRATCH_QUEUE], p[P.u_max])
+    return u_m, u_t, status, terms
+
+
+@inline_kernel
 def closed_loop_period(k: int, x, p, controller, reference, dt: float, substeps: int, opts,
-                       noisy: bool, scratch, row, advance: bool) -> int:
-    """Period k of the closed loop with a compiled controller, in place on ``x``.
+                       noisy: bool, scratch, row, advance: bool, shares_params: bool) -> int:
+    """Period k of the closed loop with a compiled controller, in place on ``x``;
+    ``shares_params``: the controller's parameter vector equals ``p`` bit for bit
+    (``same_vector``), so that the law may share the plant's model terms.
 
     Returns STATUS_OK, the controller's status (the state is then x(t_k)) or
     STATUS_DIVERGED (x is then the blown-up x(t_{k+1})).
     """
-    u_m, u_t, status = held_command(k, x, p, controller, reference, dt, opts, noisy, scratch)
+    u_m, u_t, status, terms = command_and_terms(k, x, p, controller, reference, dt, opts,
+                                                noisy, scratch, shares_params)
     if status != STATUS_OK:
         return status
     return record_and_advance(k, u_m, u_t, x, p, dt, substeps, opts, noisy, scratch, row,
-                              advance)
+                              advance, terms, True)
