@@ -54,3 +54,20 @@ def test_every_quadrant_has_its_signs():
         x = q * math.pi / 2 + 0.3
         s, c = sin_cos(x)
         assert (s > 0) == (math.sin(x) > 0) and (c > 0) == (math.cos(x) > 0), q
+
+
+def test_below_pi_over_4_the_shortcut_equals_the_reduction_bit_for_bit(monkeypatch):
+    """|x| < 0.78 skips the reduction (fn = 0 makes it x itself, tail 0): the compiled
+    shortcut must give the doubles that the reduction gives (run here as Python, the
+    shortcut switched off), signed zeros included."""
+    from twinrotor.model import trig
+
+    rng = np.random.default_rng(3)
+    xs = np.concatenate([rng.uniform(-0.78, 0.78, 3000), [0.0, -0.0, 1e-300, -0.7799999]])
+    s, c = np.empty_like(xs), np.empty_like(xs)
+    _both(xs, s, c)
+    monkeypatch.setattr(trig, "_NO_REDUCTION", -1.0)
+    reduced = np.array([trig.sin_cos.py_func(x) for x in xs])
+    np.testing.assert_array_equal(s, reduced[:, 0])
+    np.testing.assert_array_equal(c, reduced[:, 1])
+    assert math.copysign(1.0, s[-3]) == -1.0  # sin(-0.0) = -0.0

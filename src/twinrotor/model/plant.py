@@ -41,7 +41,7 @@ from twinrotor.model.mechanical import (
     reaction_torque,
     rotor_loads,
 )
-from twinrotor.model.trig import sin_cos
+from twinrotor.model.trig import sin_cos, sin_cos_scalar
 
 # axis locks (``[model] lock``): which axes are pinned
 LOCK_NONE, LOCK_PSI, LOCK_PHI, LOCK_BOTH = 0, 1, 2, 3
@@ -69,6 +69,22 @@ def state_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_
     plant's first RK4 stage see the same state and parameters (``simulation.step``): the
     cascade (Eqs. 59-61) reads its M, C, G, F, cable and Gamma from here."""
     s, c = sin_cos(psi)
+    return terms_at(s, c, phi, dpsi, dphi, w_m, w_t, p)
+
+
+@inline_kernel
+def scalar_state_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float,
+                       w_t: float, p):
+    """``state_terms`` with ``trig.sin_cos_scalar`` (the same doubles): for scalar loops,
+    not for the batch's SIMD lanes."""
+    s, c = sin_cos_scalar(psi)
+    return terms_at(s, c, phi, dpsi, dphi, w_m, w_t, p)
+
+
+@inline_kernel
+def terms_at(s: float, c: float, phi: float, dpsi: float, dphi: float, w_m: float,
+             w_t: float, p):
+    """``state_terms`` from s = sin psi and c = cos psi."""
     e11, e12, e21, e22 = input_matrix(c, w_m >= 0.0, w_t >= 0.0, p)
     e11 = e11 * gyroscopic_scale(c, dphi, p)
     om_m, om_t = rotor_loads(w_m, w_t, p)
@@ -339,7 +355,8 @@ def rk4_step_from(x, terms0, have_terms0: bool, u_m: float, u_t: float, p, tau_p
         y3 = x3 if first else x3 + f * d3
         y4 = x4 if first else x4 + f * d4
         y5 = x5 if first else x5 + f * d5
-        terms = terms0 if first and have_terms0 else state_terms(y0, y1, y2, y3, y4, y5, p)
+        terms = terms0 if first and have_terms0 else scalar_state_terms(y0, y1, y2, y3, y4,
+                                                                        y5, p)
         d0, d1, d2, d3, d4, d5 = _rhs_from(terms, y0, y1, y2, y3, y4, y5, u_m, u_t, p,
                                            tau_psi, tau_phi, lock)
         if first:
