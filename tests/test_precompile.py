@@ -20,7 +20,7 @@ from twinrotor.simulation.run import resolve_config
 pytestmark = pytest.mark.slow
 
 # the kernels the helper compiles, as numba names their cache files
-CALLEES = ("estimate_rates", "rk4_step_from", "accumulate", "finish_metrics")
+CALLEES = ("estimate_rates", "rk4_step_from", "terms_of", "accumulate", "finish_metrics")
 LANE_PHASES = ("_advance", "_control")
 
 

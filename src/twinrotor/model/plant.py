@@ -81,6 +81,13 @@ def scalar_state_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: fl
     return terms_at(s, c, phi, dpsi, dphi, w_m, w_t, p)
 
 
+@leaf_kernel
+def terms_of(x, p):
+    """``scalar_state_terms`` at the state vector x: a separate kernel, which the run
+    loop calls (compiled on its own, in the cold-start helper's process too)."""
+    return scalar_state_terms(x[0], x[1], x[2], x[3], x[4], x[5], p)
+
+
 @inline_kernel
 def terms_at(s: float, c: float, phi: float, dpsi: float, dphi: float, w_m: float,
              w_t: float, p):

@@ -156,7 +156,7 @@ def compile_callees(spec: dict[str, Any]) -> None:
     estimator, which the loop reaches first, last."""
     from twinrotor.control.cascade import cascade_law_sharing
     from twinrotor.control.dispatch import DIAG_SIZE, LAWS
-    from twinrotor.model.plant import rk4_step_from, state_terms
+    from twinrotor.model.plant import rk4_step_from, terms_of
     from twinrotor.simulation import estimators
     from twinrotor.simulation.layout import N_METRICS, N_SIGNALS
     from twinrotor.simulation.online_metrics import N_ACC, accumulate, finish_metrics
@@ -168,7 +168,7 @@ def compile_callees(spec: dict[str, Any]) -> None:
     dt = float(spec["dt"])
     x = np.array([0.1, 0.0, 0.0, 0.0, 100.0, 50.0])
     diag = np.full(DIAG_SIZE, np.nan)
-    terms = state_terms.py_func(*x, p)  # a tuple of floats, as the loop passes it
+    terms = terms_of(x, p)
     rk4_step_from(x.copy(), terms, True, 0.0, 0.0, p, 0.0, 0.0, dt / spec["substeps"],
                   np.int64(0))
     for law in spec["laws"]:

@@ -42,7 +42,7 @@ from numba import njit
 from twinrotor.control.dispatch import DIAG_SIZE, law_step_sharing
 from twinrotor.model import layout as P
 from twinrotor.model.jit import inline_kernel, leaf_kernel
-from twinrotor.model.plant import NO_TERMS, rk4_step_from, saturate, scalar_state_terms
+from twinrotor.model.plant import NO_TERMS, rk4_step_from, saturate, terms_of
 from twinrotor.references import MAX_SINES, reference_on_grid
 from twinrotor.simulation import estimators
 from twinrotor.simulation.layout import (
@@ -273,7 +273,7 @@ def command_and_terms(k: int, x, p, controller, reference, dt: float, opts, nois
     """``held_command`` and the model terms at x with p (``model.plant.state_terms``), as
     (u_m, u_t, status, terms).
 
-    The terms (``model.plant.scalar_state_terms``) are the plant's first RK4 stage's;
+    The terms (``model.plant.terms_of``) are the plant's first RK4 stage's;
     when the controller's parameters are the plant's (``shares_params``) and the sensors
     reported x itself, bit for bit, the law takes them too instead of computing them
     again (``dispatch.law_step_sharing``).
@@ -282,7 +282,7 @@ def command_and_terms(k: int, x, p, controller, reference, dt: float, opts, nois
     sense(k, x, reference, dt, opts, noisy, scratch)
     estimate_rates(k, dt, opts, scratch)
     xm = scratch[SCRATCH_MEASURED]
-    terms = scalar_state_terms(x[0], x[1], x[2], x[3], x[4], x[5], p)
+    terms = terms_of(x, p)
     shared = shares_params
     for i in range(6):
         shared = shared and same_value(xm[i], x[i])
