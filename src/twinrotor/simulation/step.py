@@ -56,9 +56,11 @@ from twinrotor.simulation.layout import (
     COL_U_M,
     COL_U_T,
     DIVERGENCE_LIMIT,
+    EST_EXACT,
     N_SIGNALS,
     OPT_BIAS_OMEGA_M,
     OPT_BIAS_OMEGA_T,
+    OPT_EST_KIND,
     OPT_LOCK,
     OPT_NOISE_OMEGA,
     OPT_NOISE_PHI,
@@ -134,9 +136,11 @@ def measure(x, opts, noisy: bool, xm) -> None:
 
 @inline_kernel
 def estimate_rates(k: int, dt: float, opts, scratch) -> None:
-    """Step 1b: the rate estimate into the measured state (no-op for "exact")."""
-    estimators.estimate_rates(k, scratch[SCRATCH_MEASURED], dt, opts, scratch[SCRATCH_DIAG],
-                              scratch[SCRATCH_EST])
+    """Step 1b: the rate estimate into the measured state (no-op for "exact", which
+    makes no call)."""
+    if opts[OPT_EST_KIND] != EST_EXACT:
+        estimators.estimate_rates(k, scratch[SCRATCH_MEASURED], dt, opts,
+                                  scratch[SCRATCH_DIAG], scratch[SCRATCH_EST])
 
 
 @inline_kernel
