@@ -235,9 +235,12 @@ import json, resource, sys, time
 import numpy as np
 from twinrotor.sampling import sample_parameter_vectors
 from twinrotor.simulation.batch import simulate_batch
+from twinrotor.simulation.lanes import LANES
 n, duration = int(sys.argv[1]), float(sys.argv[2])
 lanes = {"auto": None, "lanes": True, "scalar": False}[sys.argv[3] if len(sys.argv) > 3 else "auto"]
-simulate_batch(n_runs=2, duration=0.01, threads=2, lanes=lanes)  # load the cached kernel
+# load the cached kernel the measured batch takes: its size picks the SIMD lanes or not,
+# and a cold lanes cache would otherwise be compiled inside the timed call
+simulate_batch(n_runs=min(n, 2 * LANES), duration=0.01, threads=2, lanes=lanes)
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 params = sample_parameter_vectors(np.random.default_rng(1), n, spread=0.1)
 t0, c0 = time.perf_counter(), time.process_time()
