@@ -32,7 +32,7 @@ from twinrotor.model.inverse import (  # noqa: F401 (STATUS_*: the law's status 
 )
 from twinrotor.model.jit import inline_kernel, leaf_kernel
 from twinrotor.model.mechanical import reaction_torque
-from twinrotor.model.plant import state_terms
+from twinrotor.model.plant import scalar_state_terms, state_terms
 
 # gains vector layout shared by the cascade variants
 KP_E_M, KP_E_T, KD_M_PSI, KD_M_PHI, KP_M_PSI, KP_M_PHI = range(6)
@@ -120,5 +120,5 @@ def cascade_law_sharing(x, ref, gains, p, diag, terms, shared: bool):
     loop computed them at the same state with the same parameters for the plant's first
     RK4 stage (``simulation.step``), so the result is the same, bit for bit."""
     if not shared:
-        terms = state_terms(x[0], x[1], x[2], x[3], x[4], x[5], p)
+        terms = scalar_state_terms(x[0], x[1], x[2], x[3], x[4], x[5], p)
     return cascade_from_terms(x, ref, gains, p, terms, diag)
