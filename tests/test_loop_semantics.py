@@ -86,13 +86,17 @@ def test_compiled_delay_equals_the_python_path_bit_for_bit():
     {"sensors": {"noise_psi": 1e-3}},
     {"sensors": {"bias_omega_m": 0.5}},
     {"estimator": {"kind": "kalman"}, "sensors": {"resolution_psi": 2 * math.pi / 4096}},
-], ids=["shared", "other parameters", "noisy", "tacho bias", "estimated rates"])
+    {"simulation": {"substeps": 3}},
+    {"model": {"parameters": {"f_spsi": 2e-3, "C_c2": 0.004, "k_gy": 0.05, "b_m_pos": 20.0}}},
+], ids=["shared", "other parameters", "noisy", "tacho bias", "estimated rates", "substeps",
+        "structural terms"])
 def test_the_compiled_cascade_equals_the_python_path_whether_or_not_it_shares_terms(tables):
     """The compiled loop hands the cascade the model terms it computed for the plant's
     first RK4 stage when the law sees the plant's state and parameters bit for bit; the
     Python path (``SampledController``) never does. A law that took the plant's terms
     at another state or with other parameters would differ from the Python path here."""
-    cfg = resolve_config({"simulation": {"duration": 3.0}, **tables})
+    tables = {**tables, "simulation": {"duration": 3.0, **tables.get("simulation", {})}}
+    cfg = resolve_config(tables)
     compiled = tr.simulate(cfg)
     python = tr.simulate(cfg, controller=cfg.controller.sampled(cfg.reference, cfg.dt))
     np.testing.assert_array_equal(compiled.record, python.record)
