@@ -32,7 +32,13 @@ from twinrotor.model.inverse import (  # noqa: F401 (STATUS_*: the law's status 
 )
 from twinrotor.model.jit import inline_kernel, leaf_kernel
 from twinrotor.model.mechanical import reaction_torque
-from twinrotor.model.plant import scalar_state_terms, state_terms
+from twinrotor.model.plant import (
+    TERM_COS,
+    TERM_GAMMA_M,
+    TERM_GAMMA_T,
+    scalar_state_terms,
+    state_terms,
+)
 
 # gains vector layout shared by the cascade variants
 KP_E_M, KP_E_T, KD_M_PSI, KD_M_PHI, KP_M_PSI, KP_M_PHI = range(6)
@@ -97,9 +103,10 @@ def cascade_from_terms(x, ref, gains, p, terms, diag):
     """The paper's controller (Eqs. 55-64) with the model terms at x from ``terms``
     (``model.plant.state_terms`` at x with p): voltages (u_m, u_t, status)."""
     w_psi, w_phi, g_psi, g_phi = demand_from_terms(x, ref, gains, p, terms, 0.0, 0.0)
-    w_m_ref, w_t_ref, status = rotor_speeds_at(terms[1], x[3], w_psi, w_phi, x[4], x[5], p)
+    w_m_ref, w_t_ref, status = rotor_speeds_at(terms[TERM_COS], x[3], w_psi, w_phi, x[4],
+                                               x[5], p)
     u_m, u_t = inner_loop_from(x[4], x[5], w_m_ref, w_t_ref, gains, p, 0.0, 0.0,
-                               terms[19], terms[20])
+                               terms[TERM_GAMMA_M], terms[TERM_GAMMA_T])
     diag[0], diag[1], diag[2], diag[3] = w_m_ref, w_t_ref, g_psi, g_phi
     return u_m, u_t, status
 

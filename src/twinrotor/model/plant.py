@@ -58,6 +58,10 @@ def saturate(u: float, u_max: float) -> float:
     return u
 
 
+# positions in the tuple of ``state_terms`` that its readers take one by one
+TERM_COS, TERM_GAMMA_M, TERM_GAMMA_T = 1, 19, 20
+
+
 @inline_kernel
 def state_terms(psi: float, phi: float, dpsi: float, dphi: float, w_m: float, w_t: float, p):
     """The model terms at a state that do not depend on the voltage, as one tuple:

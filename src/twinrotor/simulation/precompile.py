@@ -2,9 +2,10 @@
 loop itself: a first run on an empty kernel cache uses both cores instead of one.
 
 numba compiles in one thread. On an empty cache a first ``simulate`` compiles ~40
-kernels one after the other, and about half of that time goes to four kernels that
-the run loop (``kernel.span_loop``) calls as separate functions: the rate estimator,
-the controller law, the RK4 step and the metric accumulators. Each is cached on its own.
+kernels one after the other, and about half of that time goes to the kernels that the
+run loop (``kernel.span_loop``) calls as separate functions: the rate estimator, the
+controller law, the model terms at the sample (``model.plant.terms_of``), the RK4 step
+and the metric accumulators. Each is cached on its own.
 A helper process (:func:`start_helper`) calls them once with the argument types that
 the loop passes them, so their compiled code is in numba's on-disk cache when the
 loop's own compilation reaches them. They are then loaded instead of compiled. Results
