@@ -58,7 +58,6 @@ class TwinRotorEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._low, self._high = self.config.observation_bounds()
         self.observation_space = spaces.Box(self._low, self._high, dtype=np.float64)
         self._cfg = self.config.kernel_vector()
-        self._work = np.empty((5, 6))
         self._ref = np.empty(6)
         self._obs = np.empty(N_OBS)
         self._u = np.zeros(2)
@@ -106,7 +105,7 @@ class TwinRotorEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             self._warned = True
         reward, status = env_step(
             self._x, a[0], a[1], self._p, self._ref_kind, self._ref_vec, self._k, self._cfg,
-            self._low, self._high, self._work, self._ref, self._obs, self._u,
+            self._low, self._high, self._ref, self._obs, self._u,
         )
         self._k += 1
         terminated = status != 0

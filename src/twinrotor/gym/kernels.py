@@ -52,7 +52,7 @@ def observe(x, ref_kind: int, ref_vec, t: float, low, high, ref, obs) -> None:
 
 @njit(cache=True, _nrt=False)
 def env_step(x, a_m: float, a_t: float, p, ref_kind: int, ref_vec, k: int, cfg, low, high,
-             work, ref, obs, u):
+             ref, obs, u):
     """One control period from t_k = k dt, in place on ``x``; returns (reward, status).
 
     ``a_m, a_t``: action (scaled by ``cfg[CFG_ACTION_SCALE]`` into volts, then saturated
@@ -88,8 +88,8 @@ def env_step(x, a_m: float, a_t: float, p, ref_kind: int, ref_vec, k: int, cfg, 
 
 
 @njit(cache=True, _nrt=False)
-def _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, WORK, REFS,
-               OBS, U, reward, status, terminated, truncated) -> None:
+def _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, REFS, OBS,
+               U, reward, status, terminated, truncated) -> None:
     if restart[i]:  # next-step autoreset: the vector env resets this row in Python
         reward[i] = 0.0
         status[i] = RUNNING
@@ -97,7 +97,7 @@ def _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high
         truncated[i] = False
         return
     r, s = env_step(X[i], A[i, 0], A[i, 1], Pv[i], ref_kind[i], REF[i], K[i], cfg, low, high,
-                    WORK[i], REFS[i], OBS[i], U[i])
+                    REFS[i], OBS[i], U[i])
     K[i] += 1
     reward[i] = r
     status[i] = s
@@ -106,8 +106,8 @@ def _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high
 
 
 @njit(cache=True, parallel=True)
-def env_step_batch(X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, WORK, REFS,
-                   OBS, U, reward, status, terminated, truncated) -> None:
+def env_step_batch(X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, REFS, OBS,
+                   U, reward, status, terminated, truncated) -> None:
     """``env_step`` for every row i not flagged ``restart``, in parallel (``prange``).
 
     K[i] is row i's step index (incremented); ``truncated[i]`` is set when it reaches
@@ -115,14 +115,14 @@ def env_step_batch(X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, hig
     flags, their state untouched (the vector env resets them in Python).
     """
     for i in prange(X.shape[0]):
-        _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, WORK,
-                   REFS, OBS, U, reward, status, terminated, truncated)
+        _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, REFS,
+                   OBS, U, reward, status, terminated, truncated)
 
 
 @njit(cache=True)
-def env_step_batch_serial(X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, WORK,
+def env_step_batch_serial(X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high,
                           REFS, OBS, U, reward, status, terminated, truncated) -> None:
     """``env_step_batch`` on one thread: faster for small batches or a loaded machine."""
     for i in range(X.shape[0]):
-        _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, WORK,
-                   REFS, OBS, U, reward, status, terminated, truncated)
+        _batch_row(i, X, A, Pv, ref_kind, REF, K, restart, max_steps, cfg, low, high, REFS,
+                   OBS, U, reward, status, terminated, truncated)

@@ -93,7 +93,6 @@ class TwinRotorVectorEnv(VectorEnv):
         self._ref_kind = np.zeros(n, dtype=np.int64)
         self._ref_vec = np.zeros((n, REF_SIZE))
         self._k = np.zeros(n, dtype=np.int64)
-        self._work = np.empty((n, 5, 6))
         self._refs = np.empty((n, 6))
         self._obs = np.zeros((n, N_OBS))
         self._u = np.zeros((n, 2))
@@ -163,7 +162,7 @@ class TwinRotorVectorEnv(VectorEnv):
         reward = np.empty(self.num_envs)
         self._kernel(self._x, a, self._p, self._ref_kind, self._ref_vec, self._k, restart,
                      self._max_steps, self._cfg, self._low, self._high,
-                     self._work, self._refs, self._obs, self._u, reward, self._status,
+                     self._refs, self._obs, self._u, reward, self._status,
                      terminated, truncated)
         if restart.any():
             for i in np.flatnonzero(restart):
