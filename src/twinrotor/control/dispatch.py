@@ -192,8 +192,8 @@ def _law_step_sharing(law, t, x, ref, gains, p, cstate, dt, diag, terms, shared)
         def impl(law, t, x, ref, gains, p, cstate, dt, diag, terms, shared):
             return cascade_law_sharing(x, ref, gains, p, diag, terms, shared)
         return impl
-    if _law_step(law, t, x, ref, gains, p, cstate, dt, diag) is None:
-        return None
+    if not isinstance(law, (types.Integer, LawType)):
+        return None  # as law_step: numba reports no matching signature
 
     def impl_ignoring_terms(law, t, x, ref, gains, p, cstate, dt, diag, terms, shared):
         return law_step(law, t, x, ref, gains, p, cstate, dt, diag)

@@ -266,27 +266,22 @@ def held_command(k: int, x, p, controller, reference, dt: float, opts, noisy: bo
     ``control.dispatch.Law`` (the kernels compile for its kind only), ``reference`` =
     (kind, vector).
     """
-    u_m, u_t, status, _ = command_and_terms(k, x, p, controller, reference, dt, opts, noisy,
-                                            scratch, False)
-    return u_m, u_t, status
+    return command_with_terms(k, x, p, controller, reference, dt, opts, noisy, scratch,
+                              NO_TERMS, False)
 
 
 @inline_kernel
-def command_and_terms(k: int, x, p, controller, reference, dt: float, opts, noisy: bool,
-                      scratch, shares_params: bool):
-    """``held_command`` and the model terms at x with p (``model.plant.state_terms``), as
-    (u_m, u_t, status, terms).
-
-    The terms (``model.plant.terms_of``) are the plant's first RK4 stage's;
-    when the controller's parameters are the plant's (``shares_params``) and the sensors
-    reported x itself, bit for bit, the law takes them too instead of computing them
-    again (``dispatch.law_step_sharing``).
+def command_with_terms(k: int, x, p, controller, reference, dt: float, opts, noisy: bool,
+                       scratch, terms, shares_params: bool):
+    """``held_command``, handing the law ``terms``, the model terms at x with p
+    (``model.plant.terms_of``), where they are its own: when the controller's parameters
+    are the plant's (``shares_params``) and the sensors reported x itself, bit for bit,
+    the law takes them instead of computing them again (``dispatch.law_step_sharing``).
     """
     law, gains, p_ctrl, cstate = controller
     sense(k, x, reference, dt, opts, noisy, scratch)
     estimate_rates(k, dt, opts, scratch)
     xm = scratch[SCRATCH_MEASURED]
-    terms = terms_of(x, p)
     shared = shares_params
     for i in range(6):
         shared = shared and same_value(xm[i], x[i])
@@ -295,7 +290,7 @@ def command_and_terms(k: int, x, p, controller, reference, dt: float, opts, nois
         scratch[SCRATCH_DIAG], terms, shared,
     )
     u_m, u_t = delay_and_saturate(k, raw_m, raw_t, scratch[SCRATCH_QUEUE], p[P.u_max])
-    return u_m, u_t, status, terms
+    return u_m, u_t, status
 
 
 @inline_kernel
@@ -303,13 +298,15 @@ def closed_loop_period(k: int, x, p, controller, reference, dt: float, substeps:
                        noisy: bool, scratch, row, advance: bool, shares_params: bool) -> int:
     """Period k of the closed loop with a compiled controller, in place on ``x``;
     ``shares_params``: the controller's parameter vector equals ``p`` bit for bit
-    (``same_vector``), so that the law may share the plant's model terms.
+    (``same_vector``), so that the law may share the plant's model terms at x, which the
+    plant's first RK4 stage takes in any case.
 
     Returns STATUS_OK, the controller's status (the state is then x(t_k)) or
     STATUS_DIVERGED (x is then the blown-up x(t_{k+1})).
     """
-    u_m, u_t, status, terms = command_and_terms(k, x, p, controller, reference, dt, opts,
-                                                noisy, scratch, shares_params)
+    terms = terms_of(x, p)
+    u_m, u_t, status = command_with_terms(k, x, p, controller, reference, dt, opts, noisy,
+                                          scratch, terms, shares_params)
     if status != STATUS_OK:
         return status
     return record_and_advance(k, u_m, u_t, x, p, dt, substeps, opts, noisy, scratch, row,
