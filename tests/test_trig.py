@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from twinrotor.model.trig import sin_cos
+from twinrotor.model.trig import sin_cos, sin_cos_scalar
 
 
 @njit(cache=True)
@@ -71,3 +71,24 @@ def test_below_pi_over_4_the_shortcut_equals_the_reduction_bit_for_bit(monkeypat
     np.testing.assert_array_equal(s, reduced[:, 0])
     np.testing.assert_array_equal(c, reduced[:, 1])
     assert math.copysign(1.0, s[-3]) == -1.0  # sin(-0.0) = -0.0
+
+
+@njit(cache=True)
+def _both_scalar(xs, s, c):
+    for i in range(xs.size):
+        s[i], c[i] = sin_cos_scalar(xs[i])
+
+
+def test_the_scalar_version_gives_sin_cos_doubles_on_both_sides_of_its_threshold():
+    """``sin_cos_scalar`` is ``sin_cos`` with a branch: the same doubles everywhere, also
+    just above 0.78 where the reduction starts to matter (a threshold moved past pi/4
+    would give the wrong quadrant there)."""
+    rng = np.random.default_rng(11)
+    xs = np.concatenate([rng.uniform(-1.6, 1.6, 20_000), rng.uniform(0.77, 0.8, 2000),
+                         -rng.uniform(0.77, 0.8, 2000), [0.78, -0.78, math.pi / 4]])
+    s, c = np.empty_like(xs), np.empty_like(xs)
+    s_ref, c_ref = np.empty_like(xs), np.empty_like(xs)
+    _both_scalar(xs, s, c)
+    _both(xs, s_ref, c_ref)
+    np.testing.assert_array_equal(s, s_ref)
+    np.testing.assert_array_equal(c, c_ref)
