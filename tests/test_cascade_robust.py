@@ -310,3 +310,87 @@ def test_observer_low_pass_converges_geometrically_with_its_time_constant() -> N
     for _ in range(5000):
         R._lowpass(cstate, R.DE_M, 5.0, tc, 1.0, dt)
     assert cstate[R.DE_M] == 1.0  # the clamp
+
+
+def test_first_order_observer_lags_a_ramp_by_its_time_constant() -> None:
+    # d_k = d_{k-1} + a (rho k dt - d_{k-1}), a = dt / (T + dt): in steady state the
+    # estimate runs rho (1 - a) dt / a = rho T behind the ramp (closed form); this lag is
+    # what observer_ramp removes
+    tc, dt, rho = 0.5, 1e-3, 0.02
+    cstate = np.zeros(R.STATE_SLOTS)
+    for k in range(1, 20001):
+        R._lowpass(cstate, R.D_PHI, rho * k * dt, tc, 1.0, dt)
+    assert rho * 20000 * dt - cstate[R.D_PHI] == pytest.approx(rho * tc, rel=1e-6)
+
+
+def test_ramp_observer_follows_a_ramp_without_lag_and_estimates_its_rate() -> None:
+    # the alpha-beta tracker d_pred = d + dt r, e = raw - d_pred, d = d_pred + 2 w dt e,
+    # r += w^2 dt e (w = 1 / T): a ramp rho t is a fixed point with e = 0 (d on the ramp,
+    # r = rho)
+    tc, dt, rho, offset = 0.5, 1e-3, 0.02, 0.01
+    cstate = np.zeros(R.STATE_SLOTS)
+    for k in range(1, 20001):
+        R._track_ramp(cstate, R.D_PHI, R.TORQUE_RATE + 1, offset + rho * k * dt, tc, 1.0, dt)
+    assert cstate[R.D_PHI] == pytest.approx(offset + rho * 20000 * dt, abs=1e-12)
+    assert cstate[R.TORQUE_RATE + 1] == pytest.approx(rho, rel=1e-9)
+    # a constant is followed too (r -> 0), T = 0 switches it off, and both clamp
+    cstate = np.zeros(R.STATE_SLOTS)
+    for _ in range(20000):
+        R._track_ramp(cstate, R.D_PSI, R.TORQUE_RATE, 0.3, tc, 1.0, dt)
+    assert cstate[R.D_PSI] == pytest.approx(0.3, abs=1e-12)
+    assert abs(cstate[R.TORQUE_RATE]) < 1e-12
+    R._track_ramp(cstate, R.D_PHI, R.TORQUE_RATE + 1, 5.0, 0.0, 1.0, dt)
+    assert cstate[R.D_PHI] == 0.0
+    for _ in range(20000):
+        R._track_ramp(cstate, R.D_PHI, R.TORQUE_RATE + 1, 5.0, tc, 1.0, dt)
+    assert cstate[R.D_PHI] == 1.0 and cstate[R.TORQUE_RATE + 1] <= 1.0 / tc
+
+
+def test_observer_ramp_selects_the_axis_and_is_off_by_default() -> None:
+    design = CascadeRobustController(observer_ramp=(False, True), plan_latency=0.01)
+    g = design.gains_vector()
+    assert len(g) == R.GAINS_SIZE
+    assert (g[R.RAMP_PSI], g[R.RAMP_PHI]) == (0.0, 1.0) and g[R.PLAN_LATENCY] == 0.01
+    assert CascadeRobustController().observer_ramp == (False, False)
+    # the yaw observer tracks the ramp, the pitch one keeps its first-order lag
+    cstate = np.zeros(R.STATE_SLOTS)
+    for k in range(1, 20001):
+        R._torque_observer(cstate, 0, 0.02 * k * 1e-3, g, 1.0, 1e-3)
+        R._torque_observer(cstate, 1, 0.02 * k * 1e-3, g, 1.0, 1e-3)
+    assert 0.4 - cstate[R.D_PSI] == pytest.approx(0.02 * g[R.T_OBS_PSI], rel=1e-6)
+    assert cstate[R.D_PHI] == pytest.approx(0.4, abs=1e-12)
+    for bad in ((True,), (1, 0), "yes"):
+        with pytest.raises(ValueError, match="observer_ramp"):
+            CascadeRobustController(observer_ramp=bad)
+
+
+def test_rig_config_is_the_robust_config_with_its_rig_settings() -> None:
+    # configs/cascade-robust-rig.toml differs from configs/cascade-robust.toml only where
+    # docs/choose-a-controller.md says a rig needs it
+    def design(name):
+        with (ROOT / "configs" / name).open("rb") as fh:
+            section, moved = cascade_robust_stages.flatten(tomllib.load(fh)["controller"])
+        assert moved == []
+        return CONTROLLERS[section.pop("kind")](**section)
+
+    rig, base = design("cascade-robust-rig.toml"), design("cascade-robust.toml")
+    assert (rig.observer_ramp, rig.observer_time, rig.horizon) == ((False, True), (0.5, 0.5),
+                                                                   0.0)
+    from dataclasses import replace
+    assert replace(base, observer_ramp=(False, True), observer_time=(0.5, 0.5),
+                   horizon=0.0) == rig
+
+
+def test_ramp_observer_step_is_the_continuous_second_order_response() -> None:
+    # d_hat / d = (2 w s + w^2) / (s + w)^2, w = 1 / T: a unit step gives
+    # 1 - exp(-w t) + w t exp(-w t) (partial fractions); the discrete tracker at dt = 1e-4
+    # follows it to O(w dt)
+    tc, dt = 0.5, 1e-4
+    w = 1.0 / tc
+    cstate = np.zeros(R.STATE_SLOTS)
+    worst = 0.0
+    for k in range(1, 30001):
+        R._track_ramp(cstate, R.D_PHI, R.TORQUE_RATE + 1, 1.0, tc, 10.0, dt)
+        t = k * dt
+        worst = max(worst, abs(cstate[R.D_PHI] - (1.0 - np.exp(-w * t) + w * t * np.exp(-w * t))))
+    assert worst < 5 * w * dt

@@ -107,7 +107,7 @@ def test_a_resolved_config_is_written_by_stage_and_reads_back():
      r"\[controller\] horizon is given twice: directly and in \[controller.predictive\]"),
     ({"observers": {"horizon": 3.0}},
      r"\[controller.observers\] horizon is not a setting of this stage \(its settings: "
-     r"observer_time, torque_limit"),
+     r"observer_time, observer_ramp, torque_limit"),
     ({"predictive": 3.0}, r"\[controller.predictive\] must be a table, got 3.0"),
     ({"predictive": {"horizon": -1.0}}, r"^\[controller.predictive\] horizon = -1.0: expected"),
     ({"observers": {"observer_time": [-1.0, 0.2]}},

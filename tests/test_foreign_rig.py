@@ -167,3 +167,35 @@ def test_lockstep_run_against_the_foreign_rig(tmp_path):
     u = np.load(record)["u"]
     np.testing.assert_allclose(u[seq[1:]], np.clip(log[["u_m", "u_t"]].to_numpy()[:-1],
                                                    -2.5, 2.5), atol=1e-12)
+
+
+@pytest.mark.slow
+def test_rig_config_holds_the_foreign_rig_on_its_identified_model(tmp_path):
+    """docs/on-your-rig.md, step 6: configs/cascade-robust-rig.toml with the model identify
+    fitted to this rig (tests/data/foreign-manual-identified.toml) and the rig's encoders
+    holds the paper scenario within 0.01 rad of the reference after 20 s, in the server's
+    own true angles (the same law with the first-order yaw observer: 12 mrad)."""
+    rig = tmp_path / "rig.toml"
+    rig.write_text("[rig]\nencoder_counts_psi = 4096\nencoder_counts_phi = 4096\n")
+    record = tmp_path / "true.npz"
+    port, th, out = _start(ForeignPlant(), record, max_periods=25_010, max_seconds=240,
+                           idle_seconds=5)
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    configs = [ROOT / "configs" / "cascade-robust-rig.toml",
+               ROOT / "tests" / "data" / "foreign-manual-identified.toml", rig]
+    r = subprocess.run([sys.executable, "-m", "twinrotor", "run", "--rig",
+                        f"udp://127.0.0.1:{port}", "--lockstep",
+                        *[x for c in configs for x in ("--config", str(c))],
+                        "--duration", "25", "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=240, env=env,
+                       stdin=subprocess.DEVNULL)
+    th.join(10)
+    assert r.returncode == 0, r.stderr
+    log = pd.read_csv(tmp_path / "out" / "trajectory.csv")
+    true = np.load(record)["x"]
+    seq = log["meas_seq"].to_numpy().astype(int)
+    after = log["t"].to_numpy() >= 20.0
+    e_psi = np.abs(true[seq, 0] - log["psi_ref"].to_numpy())[after]
+    e_phi = np.abs(true[seq, 1] - log["phi_ref"].to_numpy())[after]
+    assert after.sum() > 4000
+    assert e_psi.max() < 0.01 and e_phi.max() < 0.01, (e_psi.max(), e_phi.max())

@@ -134,4 +134,3 @@ def test_simulation_with_a_plan_latency_holds_the_last_plan_meanwhile():
 def test_a_plan_latency_of_a_segment_or_more_is_refused_by_name():
     with pytest.raises(ConfigError, match="plan_latency"):
         from_dict(config(0.05))
-    assert cr.PLAN_LATENCY == cr.GAINS_SIZE - 1

@@ -22,6 +22,12 @@ config groups their keys the same way):
    saturated voltage does not corrupt it (no windup); d_hat is also clamped to
    +-``torque_limit`` (N m; 1 N m: on the weak-gravity plants of a ±10 % study, where
    l_T1 m_T1 changes sign, the gravity torque alone is 0.2-0.25 N m off).
+   A torque error that changes along the reference (a friction or cable of another form
+   than the model's, as the rate changes) is followed with a lag: a ramp rho t leaves
+   rho T in d_hat, hence a tracking error. With ``observer_ramp`` the axis's observer is a
+   critically damped second-order tracker of bandwidth 1 / T that also estimates the
+   torque's rate r (``_track_ramp``), d_hat / d = (2 s / T + 1 / T^2) / (s + 1 / T)^2,
+   which follows such a ramp without lag.
 2. Rotor observers (one per rotor). The inner loop (Eqs. 55-56) inverts the nominal Eq. 9;
    an error in N or Gamma leaves omega != omega* in steady state, hence a thrust error that
    the torque observers do not see (it reads the actual omega). The same observer on Eq. 9,
@@ -113,8 +119,8 @@ rotor_observer_time, ki_m, aw_gain, then torque_limit, rotor_limit, integral_lim
 feed-forward flag, the error_limit pair, coulomb_band, reaction_zero, zero_floor, the
 reaction_feedforward flag and reaction_limit, then the predictive stage's horizon, segment,
 model_step, error_every, smooth_weight, iterations, offset_gain, supervise_after, switch_error,
-saturation_hold and fallback_error, the gravity fit's fit_gravity flag, and plan_latency
-(``GAINS_SIZE`` entries, indices below).
+saturation_hold and fallback_error, the gravity fit's fit_gravity flag, plan_latency, and the
+observer_ramp pair (``GAINS_SIZE`` entries, indices below).
 ``error_limit`` (rad): K_P^m of Eq. 62 acts on e_q clamped to +-error_limit (a
 saturated PD): large initial errors then ask for a bounded acceleration instead of driving
 both rotors into a saturated limit cycle.
@@ -129,7 +135,8 @@ feed-forward (rad/s); ``STARTED`` 1 once a sample has been taken; the predictive
 ``COUNTDOWN`` (samples to the next re-plan), ``LAST_SATURATED`` (s), ``UM_HOLD, UT_HOLD``
 (the held pair, V), the offsets at ``ACC``, the predicted state at ``PREDICTED``, the
 plan at ``PLAN`` (up to ``MAX_SEGMENTS`` segments), and the gravity fit's normal equations at
-``GRAVITY_SUMS`` and solution [dlm_T1, dlm_T2] (kg m) at ``GRAVITY_FIT``.
+``GRAVITY_SUMS`` and solution [dlm_T1, dlm_T2] (kg m) at ``GRAVITY_FIT``, and the torque
+observers' rate estimates (N m/s, with ``observer_ramp``) at ``TORQUE_RATE``.
 """
 
 from __future__ import annotations
@@ -173,7 +180,8 @@ HORIZON, SEGMENT, MODEL_STEP, ERROR_EVERY, SMOOTH_WEIGHT, ITERATIONS = range(25,
 OFFSET_GAIN, SUPERVISE_AFTER, SWITCH_ERROR, SATURATION_HOLD, FALLBACK_ERROR = range(31, 36)
 FIT_GRAVITY = 36
 PLAN_LATENCY = 37
-GAINS_SIZE = 38
+RAMP_PSI, RAMP_PHI = 38, 39  # observer_ramp flags
+GAINS_SIZE = 40
 
 # cstate slots
 D_PSI, D_PHI, DE_M, DE_T, Z_PSI, Z_PHI = range(6)
@@ -188,9 +196,11 @@ MAX_SEGMENTS = 80
 # gravity fit: its sums [A11, A12, A22, b1, b2], then its result [dlm_T1, dlm_T2]
 GRAVITY_SUMS = PLAN + 2 * MAX_SEGMENTS
 GRAVITY_FIT = GRAVITY_SUMS + 5
+# the torque observers' rate estimates (N m/s) [pitch, yaw], with observer_ramp
+TORQUE_RATE = GRAVITY_FIT + 2
 # a re-plan deferred by plan_latency (or computed beside a real-time loop): the request's
 # inputs, and the pending plan, offsets and prediction until they are adopted
-PLAN_STATE = GRAVITY_FIT + 2  # NO_PLAN, PLAN_REQUESTED or PLAN_READY
+PLAN_STATE = TORQUE_RATE + 2  # NO_PLAN, PLAN_REQUESTED or PLAN_READY
 PLAN_AGE = PLAN_STATE + 1  # samples since the request
 EXTERNAL = PLAN_AGE + 1  # 1: the caller computes requested plans (``compute_request``)
 REQ_X = EXTERNAL + 1  # six: the state at the request
@@ -218,6 +228,36 @@ def _lowpass(cstate, slot: int, raw: float, tc: float, limit: float, dt: float) 
     """cstate[slot] <- clamp(cstate[slot] + dt / (tc + dt) (raw - cstate[slot])); tc = 0: off."""
     if tc > 0.0:
         cstate[slot] = _clamp(cstate[slot] + dt / (tc + dt) * (raw - cstate[slot]), limit)
+
+
+@njit(cache=True, error_model="numpy")
+def _track_ramp(cstate, slot: int, rate_slot: int, raw: float, tc: float, limit: float,
+                dt: float) -> None:
+    """One step of the second-order torque observer (``observer_ramp``), an alpha-beta
+    tracker with the bandwidth 1 / tc (rad/s, critically damped; tc = 0: off):
+
+        d_pred = d + dt r,  e = raw - d_pred,
+        d <- clamp(d_pred + 2 w dt e, limit),  r <- clamp(r + w^2 dt e, w limit),  w = 1 / tc.
+
+    Continuous, d_hat / d = (2 w s + w^2) / (s + w)^2: a torque error that changes as a ramp
+    rho t is followed without lag, where the first-order observer lags it by rho tc."""
+    if tc > 0.0:
+        w = 1.0 / tc
+        predicted = cstate[slot] + dt * cstate[rate_slot]
+        e = raw - predicted
+        cstate[slot] = _clamp(predicted + 2.0 * w * dt * e, limit)
+        cstate[rate_slot] = _clamp(cstate[rate_slot] + w * w * dt * e, w * limit)
+
+
+@njit(cache=True, error_model="numpy")
+def _torque_observer(cstate, axis: int, raw: float, gains, lam: float, dt: float) -> None:
+    """The torque observer of ``axis`` (0 pitch, 1 yaw): first order, or the ramp tracker
+    with ``observer_ramp``; its time constant divided by ``lam`` (reaction-zero schedule)."""
+    tc = gains[T_OBS_PSI + axis] / lam
+    if gains[RAMP_PSI + axis] != 0.0:
+        _track_ramp(cstate, D_PSI + axis, TORQUE_RATE + axis, raw, tc, gains[TORQUE_LIMIT], dt)
+    else:
+        _lowpass(cstate, D_PSI + axis, raw, tc, gains[TORQUE_LIMIT], dt)
 
 
 @njit(cache=True, error_model="numpy")
@@ -279,10 +319,10 @@ def _update_observers(x, gains, p, cstate, dt: float, lam: float) -> None:
     dom_t = (x[5] - cstate[OMT_PREV]) / dt
     raw_psi, raw_phi = lumped_torque(q_prev, x[2:4], dt, cstate[OMM_PREV], cstate[OMT_PREV],
                                      dom_m, dom_t, p, gains[COULOMB_BAND])
-    _lowpass(cstate, D_PSI, raw_psi, gains[T_OBS_PSI] / lam, gains[TORQUE_LIMIT], dt)
+    _torque_observer(cstate, 0, raw_psi, gains, lam, dt)
     if gains[FIT_GRAVITY] != 0.0:
         _accumulate_gravity(q_prev[0], _clamp(raw_psi, gains[TORQUE_LIMIT]), p, cstate, dt)
-    _lowpass(cstate, D_PHI, raw_phi, gains[T_OBS_PHI] / lam, gains[TORQUE_LIMIT], dt)
+    _torque_observer(cstate, 1, raw_phi, gains, lam, dt)
     g_m, g_t = gamma_terms(cstate[OMM_PREV], cstate[OMT_PREV], p)
     raw_m = dom_m - p[P.n_m] * cstate[UM_PREV] - g_m
     raw_t = dom_t - p[P.n_t] * cstate[UT_PREV] - g_t

@@ -80,6 +80,17 @@ def _flag(value: object, name: str) -> bool:
     return bool(value)
 
 
+def _flag_pair(value: object, name: str) -> tuple[bool, bool]:
+    """A pair of booleans [pitch, yaw], or ValueError naming ``name``."""
+    try:
+        flags = tuple(value)  # type: ignore[arg-type]
+    except TypeError:
+        flags = ()
+    if len(flags) != 2:
+        raise ValueError(f"{name!r} must be a pair [pitch, yaw] of booleans, got {value!r}")
+    return _flag(flags[0], f"{name}[0]"), _flag(flags[1], f"{name}[1]")
+
+
 @dataclass(frozen=True)
 class PidController(ControllerDesign):
     """Decoupled PID per axis (``control.pid``): pitch -> u_m, yaw -> u_t.
@@ -201,15 +212,7 @@ class CascadePlusController(CascadeController):
         object.__setattr__(self, "ki_m", _pair_nonneg(self.ki_m, "ki_m"))
         object.__setattr__(self, "integral_band", _pair(self.integral_band, "integral_band"))
         object.__setattr__(self, "feedforward", _flag(self.feedforward, "feedforward"))
-        try:
-            flags = tuple(self.reaction)
-        except TypeError:
-            flags = ()
-        if len(flags) != 2:
-            raise ValueError(f"'reaction' must be a pair [pitch, yaw] of booleans, got {flags!r}")
-        object.__setattr__(
-            self, "reaction", (_flag(flags[0], "reaction[0]"), _flag(flags[1], "reaction[1]"))
-        )
+        object.__setattr__(self, "reaction", _flag_pair(self.reaction, "reaction"))
         _check_hurwitz(self.ki_m, self.kd_m, self.kp_m)
 
     def gains_vector(self) -> np.ndarray:
@@ -233,7 +236,8 @@ class CascadeRobustController(CascadeController):
     """The paper's cascade plus disturbance observers on both loops (``control.cascade_robust``).
 
     ``observer_time`` (s): time constant of the lumped-torque observer per axis [pitch,
-    yaw] (0: off); ``rotor_observer_time`` (s): the same for the rotor-speed observer
+    yaw] (0: off); ``observer_ramp``: per axis, a second-order observer of the same time
+    constant that also estimates the torque's rate (the module's torque observers); ``rotor_observer_time`` (s): the same for the rotor-speed observer
     [main, tail] (0: off); ``ki_m`` (1/s^3): integral of e_q (0: off; Hurwitz iff
     kd_m * kp_m > ki_m); ``aw_gain`` (V/rad): back-calculation gain of that integrator;
     ``torque_limit`` (N m), ``rotor_limit`` (rad/s^2), ``integral_limit`` (rad s): clamps
@@ -254,6 +258,10 @@ class CascadeRobustController(CascadeController):
 
     observer_time: Annotated[Pair, key("lumped-torque observer time constant [pitch, yaw] "
                                        "(0: off)", "s")] = (0.5, 0.2)
+    observer_ramp: Annotated[tuple[bool, bool], key(
+        "torque observer that also tracks the torque's rate [pitch, yaw] (a second-order "
+        "observer: no lag behind a torque error that changes along the reference)")] = (
+        False, False)
     rotor_observer_time: Annotated[Pair, key("rotor-speed observer time constant [main, tail] "
                                              "(0: off)", "s")] = (0.05, 0.05)
     ki_m: Annotated[Pair, key("K_I^m, integral of e_q (0: off); below kd_m * kp_m",
@@ -312,6 +320,7 @@ class CascadeRobustController(CascadeController):
         for name in ("observer_time", "rotor_observer_time", "ki_m"):
             object.__setattr__(self, name, _pair_nonneg(getattr(self, name), name))
         object.__setattr__(self, "aw_gain", _pair(self.aw_gain, "aw_gain"))
+        object.__setattr__(self, "observer_ramp", _flag_pair(self.observer_ramp, "observer_ramp"))
         object.__setattr__(self, "error_limit", _pair(self.error_limit, "error_limit"))
         if not (np.isfinite(float(self.coulomb_band)) and float(self.coulomb_band) >= 0.0):
             raise ValueError(f"'coulomb_band' must be >= 0 and finite, got {self.coulomb_band!r}")
@@ -379,7 +388,7 @@ class CascadeRobustController(CascadeController):
              self.segment, self.model_step, self.error_every, self.smooth_weight,
              self.iterations, self.offset_gain, self.supervise_after, self.switch_error,
              self.saturation_hold, self.fallback_error, float(self.fit_gravity),
-             self.plan_latency]  # fmt: skip
+             self.plan_latency, *(float(v) for v in self.observer_ramp)]  # fmt: skip
         return np.array(g, dtype=np.float64)
 
 

@@ -169,7 +169,7 @@ _VECTOR_KEYS = {"cascade-robust": [
     "coulomb_band", "reaction_zero", "zero_floor", "reaction_feedforward", "reaction_limit",
     "horizon", "segment", "model_step", "error_every", "smooth_weight", "iterations",
     "offset_gain", "supervise_after", "switch_error", "saturation_hold", "fallback_error",
-    "fit_gravity", "plan_latency"]}
+    "fit_gravity", "plan_latency", "observer_ramp"]}
 
 
 def _gains_of(design: ControllerDesign, names: list[str], row: np.ndarray) -> np.ndarray:
