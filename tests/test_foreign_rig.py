@@ -178,7 +178,7 @@ def test_rig_config_holds_the_foreign_rig_on_its_identified_model(tmp_path):
     rig = tmp_path / "rig.toml"
     rig.write_text("[rig]\nencoder_counts_psi = 4096\nencoder_counts_phi = 4096\n")
     record = tmp_path / "true.npz"
-    port, th, out = _start(ForeignPlant(), record, max_periods=25_010, max_seconds=240,
+    port, th, _ = _start(ForeignPlant(), record, max_periods=25_010, max_seconds=240,
                            idle_seconds=5)
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     configs = [ROOT / "configs" / "cascade-robust-rig.toml",

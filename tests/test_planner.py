@@ -13,7 +13,6 @@ import pytest
 import twinrotor as tr
 from rig_peers import FakeClock
 from twinrotor.config import ConfigError, from_dict
-from twinrotor.control import cascade_robust as cr
 from twinrotor.rig import SimRig, planner, runner
 from twinrotor.rig.runner import run
 from twinrotor.rig.settings import rig_settings

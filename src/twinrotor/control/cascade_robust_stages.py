@@ -27,7 +27,8 @@ KIND = "cascade-robust"
 
 #: sub-table -> the design's fields it holds
 STAGES: dict[str, tuple[str, ...]] = {
-    "observers": ("observer_time", "observer_ramp", "torque_limit", "rotor_observer_time", "rotor_limit"),
+    "observers": ("observer_time", "observer_ramp", "torque_limit", "rotor_observer_time",
+                  "rotor_limit"),
     "outer_loop": ("error_limit", "feedforward", "ki_m", "aw_gain", "integral_limit",
                    "coulomb_band"),
     "reaction": ("reaction_feedforward", "reaction_limit", "reaction_zero", "zero_floor"),

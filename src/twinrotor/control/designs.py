@@ -237,8 +237,9 @@ class CascadeRobustController(CascadeController):
 
     ``observer_time`` (s): time constant of the lumped-torque observer per axis [pitch,
     yaw] (0: off); ``observer_ramp``: per axis, a second-order observer of the same time
-    constant that also estimates the torque's rate (the module's torque observers); ``rotor_observer_time`` (s): the same for the rotor-speed observer
-    [main, tail] (0: off); ``ki_m`` (1/s^3): integral of e_q (0: off; Hurwitz iff
+    constant that also estimates the torque's rate (the module's torque observers);
+    ``rotor_observer_time`` (s): the same for the rotor-speed observer [main, tail] (0: off);
+    ``ki_m`` (1/s^3): integral of e_q (0: off; Hurwitz iff
     kd_m * kp_m > ki_m); ``aw_gain`` (V/rad): back-calculation gain of that integrator;
     ``torque_limit`` (N m), ``rotor_limit`` (rad/s^2), ``integral_limit`` (rad s): clamps
     of the estimates and integrals; ``feedforward``: omega_dot* along the reference;
