@@ -15,15 +15,15 @@ goes through its command line, as a rig user would:
    per-stage verdicts and VAF); when it is not good, once more with ``--accept-poor-fit``
    so that a controller model exists;
 4. the paper's scenario (30 s, 1 kHz, Kalman rates) with ``cascade``, ``cascade-robust``
-   (with its predictive stage, and without it as the page builds it for a real-time rig)
-   and ``lqr`` on the identified model (``--config CONTROLLER.toml --config
+   (with its predictive stage, and without it), ``configs/cascade-robust-rig.toml`` (the
+   page's config for a rig) and ``lqr`` on the identified model (``--config CONTROLLER.toml --config
    id/identified.toml --config rig.toml --config kalman.toml``), first simulated, then run
    in lock-step against the server with both axes free; the errors after 10 s and 20 s
    from the server's true state.
 
     PYTHONPATH=src python benchmarks/foreign_rig.py [--variant NAME] [--work DIR]
         [--skip-closed-loop] [--no-structure] [--terms all] [--reuse-logs] [--reuse-id]
-        [--fallback-error RAD ...]
+        [--fallback-error RAD ...] [--layer TOML ...]
 
 Prints one table and writes ``benchmarks/results/foreign_rig_<variant>.json``.
 """
@@ -65,6 +65,8 @@ CONTROLLERS = {
     "cascade-robust": (ROOT / "configs" / "cascade-robust.toml",),
     # as docs/on-your-rig.md builds it for a real-time rig: the predictive stage off
     "cascade-robust-no-plan": (ROOT / "configs" / "cascade-robust.toml", "no-plan.toml"),
+    # the page's config for a rig: a yaw torque observer that tracks ramps, no predictive stage
+    "cascade-robust-rig": (ROOT / "configs" / "cascade-robust-rig.toml",),
     "lqr": (ROOT / "configs" / "lqr.toml",),
 }
 
@@ -252,6 +254,9 @@ def main(argv=None) -> int:
     ap.add_argument("--fallback-error", type=float, nargs="*", default=[], metavar="RAD",
                     help="also run cascade-robust as shipped with [controller.predictive] "
                     "fallback_error = RAD (one controller per value)")
+    ap.add_argument("--layer", nargs="*", default=[], metavar="TOML",
+                    help="one more closed loop per file: configs/cascade-robust-rig.toml with "
+                    "the file laid over it (named cascade-robust-rig+STEM)")
     ap.add_argument("--reuse-logs", action="store_true",
                     help="keep the logs already in --work (skip recording)")
     ap.add_argument("--reuse-id", action="store_true",
@@ -269,6 +274,10 @@ def main(argv=None) -> int:
         layer.write_text(f"[controller.predictive]\nfallback_error = {value!r}\n")
         CONTROLLERS[f"cascade-robust-fallback-{value:g}"] = (
             ROOT / "configs" / "cascade-robust.toml", layer.name)
+    for name in a.layer:  # the rig's config with one more layer (a setting tried on it)
+        layer = Path(name).resolve()
+        CONTROLLERS[f"cascade-robust-rig+{layer.stem}"] = (
+            ROOT / "configs" / "cascade-robust-rig.toml", layer)
     hang = VARIANTS[a.variant].psi_h
     result: dict = {"variant": a.variant, "hanging_psi": hang, "work": str(work)}
     t0 = time.monotonic()
@@ -287,6 +296,8 @@ def main(argv=None) -> int:
         ident = before["identify"]
         if "identify_accepted" in before:
             result["identify_accepted"] = before["identify_accepted"]
+        if isinstance(before.get("runs"), list):  # the recording these fits came from
+            result["runs"] = before["runs"]
         if a.skip_closed_loop and "closed_loop" in before:  # keep what is not re-run
             result["closed_loop"] = before["closed_loop"]
     else:
