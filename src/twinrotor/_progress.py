@@ -10,7 +10,8 @@ from contextlib import contextmanager
 __all__ = ["COMPILING", "notice_if_slow"]
 
 COMPILING = ("twinrotor: compiling the kernels (the first run after an install or a source "
-             "change takes about 20-60 s; later runs load them from the cache) ...")
+             "change: about 10 s for a simulate, up to a minute for compare or montecarlo; "
+             "later runs load them from the cache) ...")
 
 
 @contextmanager

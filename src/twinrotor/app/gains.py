@@ -89,6 +89,7 @@ FLAG_LABELS: dict[str, str] = {
     "feedforward": "ω̇* feed-forward along the reference",
     "reaction_feedforward": "reaction torques of the feed-forward (Eq. 61)",
     "fit_gravity": "fit the gravity torque and plan on the fitted model",
+    "observer_ramp": "second-order torque observer (tracks the torque's rate)",
 }
 
 
