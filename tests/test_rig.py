@@ -524,6 +524,20 @@ def test_run_tells_a_real_time_predictive_stage_to_set_its_plan_latency():
     assert predictive_note(later, lockstep=False) is None
 
 
+def test_run_against_a_rig_is_told_the_predictive_stage_plans_on_the_model():
+    # on a rig (not --rig sim), the stage's plans on an identified model of another form
+    # made the tracking worse: the run names the rig config, which has the stage off
+    from twinrotor.rig.cli import planning_note
+
+    cfg = tr.config.load_config(ROOT / "configs" / "cascade-robust.toml")
+    note = planning_note(cfg, simulated=False)
+    assert "3 s ahead" in note and "configs/cascade-robust-rig.toml" in note
+    assert planning_note(cfg, simulated=True) is None
+    rig = tr.config.load_config(ROOT / "configs" / "cascade-robust-rig.toml")
+    assert planning_note(rig, simulated=False) is None
+    assert planning_note(tr.config.from_dict({}), simulated=False) is None  # the cascade
+
+
 @pytest.mark.slow  # a fresh process compiles cascade-robust's rig kernel: about 75 s
 def test_a_lockstep_run_of_the_predictive_stage_is_told_nothing(tmp_path):
     command = _cli("run", "--rig", "sim", "--config",

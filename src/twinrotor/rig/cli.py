@@ -173,6 +173,18 @@ def predictive_note(cfg, *, lockstep: bool) -> str | None:
             "timing.json so that a simulation of the config predicts the rig")
 
 
+def planning_note(cfg, *, simulated: bool) -> str | None:
+    """What a run of cascade-robust's predictive stage against a rig should know: the stage
+    plans on the config's model, tuned on exact rates (None: nothing to say)."""
+    if simulated or getattr(cfg.controller, "horizon", 0.0) == 0.0:
+        return None
+    return (f"cascade-robust's predictive stage plans {cfg.controller.horizon:g} s ahead on "
+            "the config's model and is tuned on exact rates; on models identified on rigs "
+            "of another form its plans made the tracking worse. configs/cascade-robust-rig.toml "
+            "runs the law without it ([controller.predictive] horizon = 0), see "
+            "docs/on-your-rig.md")
+
+
 def _timing_line(report: dict, cfg) -> str:
     """The final line's account of the run's timing (in lock-step: none, the rig paces it)."""
     head = f"{report['periods']} periods at {1 / cfg.dt:g} Hz"
@@ -201,9 +213,10 @@ def _run(args: argparse.Namespace) -> int:
     config = _run_config(args)
     cfg = measured_only(resolve_config(config, duration=args.duration))
     check_run(cfg.n_steps, cfg.dt, args.out)  # the log's size, before the rig is opened
-    note = predictive_note(cfg, lockstep=args.lockstep or args.rig == "sim")
-    if note:
-        print(f"twinrotor run: note: {note}", file=sys.stderr)
+    for note in (predictive_note(cfg, lockstep=args.lockstep or args.rig == "sim"),
+                 planning_note(cfg, simulated=args.rig == "sim")):
+        if note:
+            print(f"twinrotor run: note: {note}", file=sys.stderr)
     safety = load_rig_settings(config, cfg.params, cfg.dt)
     inputs = input_files(config, cfg)
     # before the rig is opened; the run checks again, holding the folder's lock, and an
