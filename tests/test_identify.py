@@ -451,6 +451,19 @@ def test_a_lump_on_its_bound_or_not_excited_makes_a_stage_poor():
     assert judge("yaw", ok, ["the yaw moved"], {}, {}, 10.0).verdict == "failed"
 
 
+def test_a_lump_on_its_bound_names_what_it_scales_and_the_likely_form():
+    # a rotor drag lump on its lower bound points at the rotor's form (a first-order lag of
+    # a static voltage curve has no quadratic drag); any other lump at its formula and base
+    from twinrotor.identify.validation import judge
+
+    v = judge("rotors", [_row(99.9, 0.01)], [], {"q_m_pos": "lower"}, {}, 10.0)
+    assert v.verdict == "poor"
+    assert "C_Qm_pos / I_m" in v.missing[0] and "static curve" in v.missing[0]
+    v = judge("yaw", [_row(99.9, 0.01)], [], {"k_c": "upper"}, {}, 10.0)
+    assert "C_c / M22" in v.missing[0] and "closer --base" in v.missing[0]
+    assert "static curve" not in v.missing[0]
+
+
 @pytest.mark.parametrize(("moved", "verdict"), [(0.001, "good"), (0.019, "good"),
                                                (0.021, "poor"), (0.5, "poor")])
 def test_a_free_axis_that_stood_still_is_judged_by_how_far_the_model_moves_it(moved, verdict):

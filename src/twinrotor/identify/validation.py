@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from twinrotor.identify.data import Log
+from twinrotor.identify.lumps import LUMPS
 
 __all__ = [
     "EXCITATION",
@@ -169,6 +170,25 @@ def _worse(a: str, b: str) -> str:
     return max(a, b, key=order.index)
 
 
+#: (lump, bound side) -> what a lump on that bound most likely says about the rig
+BOUND_HINTS: dict[tuple[str, str], str] = {
+    **{(q, "lower"): (
+        "the rotor slows with less quadratic drag than Eq. 11's omega |omega| form: a rotor "
+        "that is a first-order lag of a static curve of its voltage (the Feedback manual's "
+        "form) has none, and its curve is not in the model") for q in ("q_m_pos", "q_m_neg",
+                                                                       "q_t")},
+}
+
+
+def bound_hint(name: str, side: str) -> str:
+    """What to look at when lump ``name`` ends on its ``side`` ("lower", "upper") bound."""
+    formula = LUMPS[name].formula if name in LUMPS else name
+    hint = BOUND_HINTS.get((name, side))
+    head = f"the term {name} = {formula} scales has another form on this rig"
+    return f"{head}: {hint}" if hint else (f"{head}, or the base value is far off (start from "
+                                           "a closer --base)")
+
+
 def judge(stage: str, rows: list[dict], refused: list[str], on_bound: dict[str, str],
           unexcited: dict[str, float | None], bound: float) -> Verdict:
     """The verdict of ``stage`` (module docstring) from its validation ``rows`` (quality
@@ -214,8 +234,7 @@ def judge(stage: str, rows: list[dict], refused: list[str], on_bound: dict[str, 
         factor = f"{bound:g} times" if side == "upper" else f"1/{bound:g} of"
         v.reasons.append(f"{name} is on the {side} bound of the fit ({factor} its base value): "
                          "no interval")
-        v.missing.append(f"the term {name} scales has another form on this rig, or the base "
-                         "value is far off (start from a closer --base)")
+        v.missing.append(bound_hint(name, side))
     for name, rel in unexcited.items():
         v.verdict = _worse(v.verdict, "poor")
         how = ("its Jacobian column is zero" if rel is None else
