@@ -18,6 +18,8 @@ from twinrotor.identify.experiments import EXPERIMENTS, write_experiment
 from twinrotor.identify.lumps import LUMPS, apply_lumps, lumps_of
 from twinrotor.output import write_result
 
+ROOT = Path(__file__).resolve().parents[1]
+
 #: the four open-loop experiments that determine every lump (the acceptance's setup)
 FOUR = ("rotors", "pitch-swing", "pitch-thrust", "yaw")
 
@@ -621,12 +623,17 @@ def test_cli_exit_code_and_accept_poor_fit(tmp_path, dead_zone_result, monkeypat
     monkeypatch.setattr(core, "identify", lambda *a, **k: dead_zone_result)
     log = dead_zone_result.logs[0].path
     assert _run(["identify", "--data", log, "--out", tmp_path / "a", "--no-plots"]) == 3
-    err = capsys.readouterr().err
+    out, err = capsys.readouterr()
     assert "stage 'rotors' " in err and "likely missing: the rotor model" in err
     assert not (tmp_path / "a" / "identified.toml").exists()
+    assert "next, the law on the rig" not in out  # no model written, no next step
     assert (tmp_path / "a" / "summary.txt").is_file()
     assert _run(["identify", "--data", log, "--out", tmp_path / "b", "--no-plots",
                  "--accept-poor-fit"]) == 0
+    out = capsys.readouterr().out
+    assert f"--config {tmp_path / 'b'}/identified.toml" in out
+    assert "configs/cascade-robust-rig.toml" in out and (ROOT / "configs" /
+                                                         "cascade-robust-rig.toml").is_file()
     with pytest.warns(PoorFitWarning, match="identified with a poor fit .*stage 'rotors'"):
         tr.load_config(tmp_path / "b" / "identified.toml")
     # on the command line: one line, as an error is, not the source line that warned

@@ -123,6 +123,10 @@ def _identify(args: argparse.Namespace) -> int:
     if result.structure is not None:
         print(result.structure.summary())
     print(f"files written to {args.out}/")
+    if model:
+        print(f"next, the law on the rig with this model (from a clone; docs/on-your-rig.md, "
+              f"step 6): twinrotor run --rig URL --config configs/cascade-robust-rig.toml "
+              f"--config {args.out}/identified.toml --config rig.toml")
     for v in result.poor:
         print(f"twinrotor identify: {v.line()}"
               + (f"; likely missing: {v.missing[0]}" if v.missing else ""), file=sys.stderr)
