@@ -1021,20 +1021,26 @@ def test_an_exercise_link_opens_with_its_fields_greyed_out(browser, server):
 @pytest.mark.slow
 def test_the_animation_plays_at_the_rate_its_label_says(page):
     """At "1× real time" the time shown advances with the wall clock, within 5 % over
-    10 s (frames the browser cannot draw in time are skipped, not slowed down)."""
+    10 s (frames the browser cannot draw in time are skipped, not slowed down). The rate is
+    the slope of the shown time against the wall clock over samples every 0.2 s, so that
+    one reading the browser was late to update does not decide it."""
     frame = page.locator(".rig-readout [data-frame]")
     buttons = page.locator(".rig-player button")
     buttons.nth(5).click()  # play
     deadline = time.monotonic() + 30
     while int(frame.get_attribute("data-frame")) < 5 and time.monotonic() < deadline:
         time.sleep(0.05)
-    wall0, shown0 = time.monotonic(), float(frame.get_attribute("data-t"))
-    time.sleep(10.0)
-    wall1, shown1 = time.monotonic(), float(frame.get_attribute("data-t"))
+    wall, shown = [], []
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end:
+        before = time.monotonic()
+        shown.append(float(frame.get_attribute("data-t")))
+        wall.append(0.5 * (before + time.monotonic()))  # the reading's midpoint
+        time.sleep(0.2)
     buttons.nth(4).click()  # pause
-    rate = (shown1 - shown0) / (wall1 - wall0)
-    print(f"played {shown1 - shown0:.2f} s of simulated time in {wall1 - wall0:.2f} s: "
-          f"{rate:.3f}x")
+    rate = float(np.polyfit(wall, shown, 1)[0])
+    print(f"played {shown[-1] - shown[0]:.2f} s of simulated time in "
+          f"{wall[-1] - wall[0]:.2f} s ({len(wall)} readings): {rate:.3f}x")
     assert rate == pytest.approx(1.0, abs=0.05)
 
 
