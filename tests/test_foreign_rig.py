@@ -46,6 +46,18 @@ def _start(plant, record, **kw):
     return port[0], th, out
 
 
+def _run_lockstep(port, configs, duration: float, out, timeout: float):
+    """``twinrotor run --lockstep`` against the server at ``port`` with ``configs`` laid in
+    order, as a user types it (a fresh process), bounded by ``timeout`` s."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    return subprocess.run([sys.executable, "-m", "twinrotor", "run", "--rig",
+                           f"udp://127.0.0.1:{port}", "--lockstep",
+                           *[x for c in configs for x in ("--config", str(c))],
+                           "--duration", f"{duration:g}", "--out", str(out)],
+                          capture_output=True, text=True, timeout=timeout, env=env,
+                          stdin=subprocess.DEVNULL)
+
+
 def test_rotor_is_a_first_order_lag_of_its_static_curve():
     # w(t) = h(u) (1 - exp(-t / T)) from rest, h(u) = k1 u + k2 u|u| (closed form)
     plant = ForeignPlant(lock="both")
@@ -143,12 +155,7 @@ def test_lockstep_run_against_the_foreign_rig(tmp_path):
     plant = ForeignPlant(psi0=0.05, phi0=0.02)
     record = tmp_path / "true.npz"
     port, th, out = _start(plant, record, max_periods=1100, max_seconds=25, idle_seconds=3)
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
-    r = subprocess.run([sys.executable, "-m", "twinrotor", "run", "--rig",
-                        f"udp://127.0.0.1:{port}", "--lockstep", "--config", str(cfg),
-                        "--duration", "1", "--out", str(tmp_path / "out")],
-                       capture_output=True, text=True, timeout=25, env=env,
-                       stdin=subprocess.DEVNULL)
+    r = _run_lockstep(port, [cfg], 1.0, tmp_path / "out", timeout=25)
     th.join(10)
     assert r.returncode == 0, r.stderr
     log = pd.read_csv(tmp_path / "out" / "trajectory.csv")
@@ -179,16 +186,10 @@ def test_rig_config_holds_the_foreign_rig_on_its_identified_model(tmp_path):
     rig.write_text("[rig]\nencoder_counts_psi = 4096\nencoder_counts_phi = 4096\n")
     record = tmp_path / "true.npz"
     port, th, _ = _start(ForeignPlant(), record, max_periods=25_010, max_seconds=240,
-                           idle_seconds=5)
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+                         idle_seconds=5)
     configs = [ROOT / "configs" / "cascade-robust-rig.toml",
                ROOT / "tests" / "data" / "foreign-manual-identified.toml", rig]
-    r = subprocess.run([sys.executable, "-m", "twinrotor", "run", "--rig",
-                        f"udp://127.0.0.1:{port}", "--lockstep",
-                        *[x for c in configs for x in ("--config", str(c))],
-                        "--duration", "25", "--out", str(tmp_path / "out")],
-                       capture_output=True, text=True, timeout=240, env=env,
-                       stdin=subprocess.DEVNULL)
+    r = _run_lockstep(port, configs, 25.0, tmp_path / "out", timeout=240)
     th.join(10)
     assert r.returncode == 0, r.stderr
     log = pd.read_csv(tmp_path / "out" / "trajectory.csv")

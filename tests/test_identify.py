@@ -464,6 +464,8 @@ def test_a_lump_on_its_bound_names_what_it_scales_and_the_likely_form():
     v = judge("yaw", [_row(99.9, 0.01)], [], {"k_c": "upper"}, {}, 10.0)
     assert "C_c / M22" in v.missing[0] and "closer --base" in v.missing[0]
     assert "static curve" not in v.missing[0]
+    v = judge("pitch-swing", [_row(99.9, 0.01)], [], {"s_psi": "upper"}, {}, 10.0)
+    assert "s_psi = f_spsi / M11" in v.missing[0]  # a structural term's lump too
 
 
 @pytest.mark.parametrize(("moved", "verdict"), [(0.001, "good"), (0.019, "good"),

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from twinrotor.identify.data import Log
-from twinrotor.identify.lumps import LUMPS
+from twinrotor.identify.lumps import LUMPS, TERM_LUMPS
 
 __all__ = [
     "EXCITATION",
@@ -170,21 +170,20 @@ def _worse(a: str, b: str) -> str:
     return max(a, b, key=order.index)
 
 
+_ROTOR_FORM = ("the rotor slows with less quadratic drag than Eq. 11's omega |omega| form: a "
+               "rotor that is a first-order lag of a static curve of its voltage (the Feedback "
+               "manual's form) has none, and its curve is not in the model")
 #: (lump, bound side) -> what a lump on that bound most likely says about the rig
 BOUND_HINTS: dict[tuple[str, str], str] = {
-    **{(q, "lower"): (
-        "the rotor slows with less quadratic drag than Eq. 11's omega |omega| form: a rotor "
-        "that is a first-order lag of a static curve of its voltage (the Feedback manual's "
-        "form) has none, and its curve is not in the model") for q in ("q_m_pos", "q_m_neg",
-                                                                       "q_t")},
-}
+    (q, "lower"): _ROTOR_FORM for q in ("q_m_pos", "q_m_neg", "q_t")}
 
 
 def bound_hint(name: str, side: str) -> str:
     """What to look at when lump ``name`` ends on its ``side`` ("lower", "upper") bound."""
-    formula = LUMPS[name].formula if name in LUMPS else name
+    lump = LUMPS.get(name) or TERM_LUMPS.get(name)
+    head = f"the term {name}{f' = {lump.formula}' if lump else ''} scales has another form "
+    head += "on this rig"
     hint = BOUND_HINTS.get((name, side))
-    head = f"the term {name} = {formula} scales has another form on this rig"
     return f"{head}: {hint}" if hint else (f"{head}, or the base value is far off (start from "
                                            "a closer --base)")
 
